@@ -1,0 +1,300 @@
+"""One validated configuration for a learning run: every model choice, named, bounded and documented.
+
+The paper fixes some parameters (R = 1, G = 0.5, 13 beams, 5 to 10 HOSVs) and leaves many open
+(SPEC.md, "what the paper leaves open"). Each open choice is a field here with the default we judge
+most faithful; ``docs/model.md`` gives the paper passage behind each one. A configuration comes from
+a TOML file, CLI flags, or both (flags win), and is stored with every run together with its
+fingerprint, so a stored run can always be re-run exactly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised only on Python 3.10
+    import tomli as tomllib
+
+Method = Literal["a", "b", "c", "d", "e"]
+METHODS: tuple[str, ...] = ("a", "b", "c", "d", "e")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message says what was wrong and what is allowed."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, validate_default=True)
+
+
+class TrussConfig(_Section):
+    """Truss geometry (SPEC open choice 1)."""
+
+    triangles: int = Field(
+        6, ge=1, le=50,
+        description="Triangles of the Warren truss; beams = 2*triangles+1, vertices = triangles+2 "
+        "(paper: 13 beams = 6 triangles). Allowed: 1..50.",
+    )
+
+
+class SpaceConfig(_Section):
+    """Positions, travel durations and narrow spaces (SPEC open choices 2 and 3)."""
+
+    jem_distance: int = Field(
+        2, ge=1, le=100,
+        description="Steps to travel from the JEM to the first bay of the truss. Allowed: 1..100.",
+    )
+    bay_spacing: int = Field(
+        1, ge=1, le=100,
+        description="Steps between two neighbouring bays (one step per cell). Allowed: 1..100.",
+    )
+    bay_capacity: int = Field(
+        3, ge=1, le=100,
+        description="HOSVs a bay (one vertex with its two beams) holds at once, workers and passers "
+        "together: the narrow space of Fig. 7c. 3 = exactly the crew the bay needs. Allowed: 1..100.",
+    )
+
+
+class LearningConfig(_Section):
+    """Reinforcement (paper section 2.2) and strength handling (SPEC open choices 6 and 7)."""
+
+    method: Method = Field("e", description="Deadlock reinforcement method of Fig. 3: a, b, c, d or e.")
+    R: float = Field(1.0, gt=0, le=1e6, description="Reward size R (paper: 1). Allowed: 0 < R <= 1e6.")
+    G: float = Field(0.5, gt=0, lt=1, description="Geometric ratio G (paper: 0.5). Allowed: 0 < G < 1.")
+    initial_strength: float = Field(
+        0.5, ge=0, le=1, description="Strength of every rule at the start of a run (paper: 0.5). Allowed: 0..1."
+    )
+    clip: bool = Field(
+        True, description="Clip strengths to [0, 1] after every update (paper: strengths are numbers from 0 to 1)."
+    )
+    zero_strength: Literal["uniform", "stay"] = Field(
+        "uniform",
+        description="When every matching rule has strength 0: 'uniform' picks one of them uniformly, "
+        "'stay' makes the HOSV stay without firing.",
+    )
+    half: Literal["floor", "ceil"] = Field(
+        "floor",
+        description="n/2 in method (e) for odd n: 'floor' rewards i <= floor(n/2) (the literal i <= n/2), "
+        "'ceil' rewards i <= ceil(n/2).",
+    )
+    deadlock_scope: Literal["all", "waiting"] = Field(
+        "all",
+        description="Which HOSVs reinforce on a deadlock: 'all' (the iteration ends for everyone) or "
+        "'waiting' (only those waiting at the moment of detection).",
+    )
+    step_cap_reinforcement: Literal["none", "deadlock"] = Field(
+        "none",
+        description="What an iteration that hit the step cap reinforces: 'none' or as a 'deadlock'.",
+    )
+
+
+class RulesConfig(_Section):
+    """When rules fire and which rules the HOSVs start with (SPEC open choice 5)."""
+
+    firing: Literal["every_step", "decision_point"] = Field(
+        "every_step",
+        description="'every_step': each HOSV fires a rule every step (Fig. 8's 'continue' and 'stay' rules); "
+        "'decision_point': only at the JEM, on arrival and when a wait ends.",
+    )
+    rule_set: str = Field(
+        "paper",
+        description="Rule set every HOSV starts with: a built-in name ('paper', 'complete') or a path to a "
+        "TOML rule file.",
+    )
+    per_hosv: dict[int, str] = Field(
+        default_factory=dict,
+        description="Rule set for particular HOSVs (0-based index -> name or path), overriding rule_set (ref. [16]).",
+    )
+
+
+class IterationConfig(_Section):
+    """How an iteration ends (SPEC open choice 4)."""
+
+    deadlock_period: int = Field(
+        20, ge=1, le=100_000,
+        description="Steps a wait may last (at a location, or for passage) before it is a deadlock. Allowed: 1..100000.",
+    )
+    max_steps: int = Field(
+        500, ge=1, le=10_000_000,
+        description="Step cap: an iteration still running after this many steps ends as 'step_cap'. Allowed: 1..1e7.",
+    )
+
+
+class ConvergenceConfig(_Section):
+    """When 'the values of the steps converge' (SPEC open choice 8)."""
+
+    window: int = Field(
+        5, ge=1, le=10_000,
+        description="Converged when this many consecutive iterations complete with steps within tolerance. Allowed: 1..10000.",
+    )
+    tolerance: float = Field(
+        0.0, ge=0, le=1,
+        description="Allowed relative spread (max-min)/min of steps inside the window (0 = identical). Allowed: 0..1.",
+    )
+    max_iterations: int = Field(
+        500, ge=1, le=10_000_000,
+        description="Iteration budget: a run not converged after this many iterations is reported as not converged. "
+        "Allowed: 1..1e7.",
+    )
+
+
+class Config(_Section):
+    """A complete, validated learning-run configuration."""
+
+    hosv: int = Field(5, ge=1, le=100, description="Number of HOSVs (paper: 5 to 10). Allowed: 1..100.")
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="Random seed of the run. Allowed: 0..2^63-1.")
+    truss: TrussConfig = TrussConfig()
+    space: SpaceConfig = SpaceConfig()
+    learning: LearningConfig = LearningConfig()
+    rules: RulesConfig = RulesConfig()
+    iteration: IterationConfig = IterationConfig()
+    convergence: ConvergenceConfig = ConvergenceConfig()
+
+    @field_validator("hosv", "seed", mode="before")
+    @classmethod
+    def _no_bool_or_float(cls, value: Any) -> Any:
+        if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+            raise ValueError("must be a whole number")
+        return value
+
+    @property
+    def method(self) -> str:
+        return self.learning.method
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    def fingerprint(self) -> str:
+        """A stable hash of every field: two configurations with the same fingerprint run identically."""
+        canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+
+def _describe(error: dict[str, Any]) -> str:
+    location = ".".join(str(part) for part in error["loc"])
+    message = error["msg"]
+    if error["type"] == "extra_forbidden":
+        return f"{location}: unknown key"
+    given = error.get("input")
+    shown = "" if isinstance(given, dict) else f" (got {given!r})"
+    return f"{location}: {message}{shown}"
+
+
+def _allowed(location: tuple[Any, ...]) -> str | None:
+    model: Any = Config
+    for part in location:
+        fields = getattr(model, "model_fields", None)
+        if not fields or part not in fields:
+            return None
+        info = fields[part]
+        model = info.annotation
+        description = info.description
+    return description
+
+
+def build_config(data: dict[str, Any]) -> Config:
+    """Validate a nested mapping into a :class:`Config`, or raise :class:`ConfigError` naming each bad field."""
+    try:
+        config = Config.model_validate(data)
+    except ValidationError as exc:
+        lines = []
+        for error in exc.errors():
+            line = _describe(error)
+            hint = _allowed(tuple(error["loc"]))
+            if hint and error["type"] != "extra_forbidden":
+                line += f" — {hint}"
+            elif error["type"] == "extra_forbidden":
+                line += f"; allowed keys here: {', '.join(_allowed_keys(tuple(error['loc'][:-1])))}"
+            lines.append(line)
+        raise ConfigError("invalid configuration:\n  " + "\n  ".join(lines)) from None
+    for value in _floats(config.to_dict()):
+        if not math.isfinite(value):  # pragma: no cover - pydantic already forbids inf/nan
+            raise ConfigError("invalid configuration: non-finite number")
+    return config
+
+
+def _allowed_keys(location: tuple[Any, ...]) -> list[str]:
+    model: Any = Config
+    for part in location:
+        model = model.model_fields[part].annotation
+    return sorted(model.model_fields)
+
+
+def _floats(tree: Any):
+    if isinstance(tree, dict):
+        for value in tree.values():
+            yield from _floats(value)
+    elif isinstance(tree, float):
+        yield tree
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """Read a TOML file, turning every way it can be unreadable into a :class:`ConfigError`."""
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"configuration file not found: {path}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"configuration path is a directory, not a file: {path}") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read configuration file {path}: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path} is not UTF-8 text (byte {exc.start}); TOML files must be UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path} is not valid TOML: {exc}") from None
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Parse ``section.field=value`` (the value in TOML syntax; bare words are strings)."""
+    if "=" not in text:
+        raise ConfigError(f"--set expects KEY=VALUE (for example learning.G=0.25), got {text!r}")
+    key, _, raw = text.partition("=")
+    path = [part.strip() for part in key.strip().split(".")]
+    if not all(path):
+        raise ConfigError(f"--set: empty key in {text!r}")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return path, value
+
+
+def merge(base: dict[str, Any], path: list[str], value: Any) -> dict[str, Any]:
+    """Return a copy of ``base`` with ``value`` set at the nested ``path``."""
+    result = dict(base)
+    head, *rest = path
+    if rest:
+        inner = result.get(head, {})
+        if not isinstance(inner, dict):
+            raise ConfigError(f"{head} is a value, not a section: cannot set {'.'.join(path)}")
+        result[head] = merge(inner, rest, value)
+    else:
+        result[head] = value
+    return result
+
+
+def load_config(
+    path: Path | None = None, overrides: dict[str, Any] | None = None, sets: list[str] | None = None
+) -> Config:
+    """Build a configuration from an optional TOML file, then dotted overrides (flags win over the file)."""
+    data: dict[str, Any] = read_toml(path) if path is not None else {}
+    for dotted, value in (overrides or {}).items():
+        if value is not None:
+            data = merge(data, dotted.split("."), value)
+    for text in sets or []:
+        key, value = parse_override(text)
+        data = merge(data, key, value)
+    return build_config(data)

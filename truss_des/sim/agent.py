@@ -1,0 +1,65 @@
+"""An HOSV's memory and mechanism (Fig. 1): its own rule set, strengths and random generator.
+
+The agent persists across iterations: the world is rebuilt from the JEM every iteration, but the
+strengths it learned stay. Selection is the roulette of section 2.1 — among the rules that match
+the HOSV's local state, one is drawn with probability proportional to its strength.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from truss_des.sim.rules import RuleSet
+
+_BUFFER = 4096
+
+
+class Agent:
+    """Rule strengths plus roulette selection over a precomputed state -> matching-rules table."""
+
+    __slots__ = ("id", "rule_set", "table", "strengths", "initial", "_rng", "_draws", "_next", "zero_uniform")
+
+    def __init__(self, hosv_id: int, rule_set: RuleSet, initial_strength: float, rng: np.random.Generator,
+                 zero_strength: str = "uniform") -> None:
+        self.id = hosv_id
+        self.rule_set = rule_set
+        self.table = rule_set.matching_table()
+        self.strengths = rule_set.initial_strengths(initial_strength)
+        self.initial = list(self.strengths)
+        self._rng = rng
+        self._draws: list[float] = []
+        self._next = 0
+        self.zero_uniform = zero_strength == "uniform"
+
+    def _uniform(self) -> float:
+        """One U[0, 1) draw from this agent's own generator (drawn in blocks for speed; same stream)."""
+        if self._next >= len(self._draws):
+            self._draws = self._rng.random(_BUFFER).tolist()
+            self._next = 0
+        value = self._draws[self._next]
+        self._next += 1
+        return value
+
+    def choose(self, state: int) -> int | None:
+        """Roulette selection among the rules matching ``state``; ``None`` when nothing applies."""
+        candidates = self.table[state]
+        if not candidates:
+            return None
+        if len(candidates) == 1:
+            rule = candidates[0]
+            return rule if self.strengths[rule] > 0.0 or self.zero_uniform else None
+        strengths = self.strengths
+        total = 0.0
+        for rule in candidates:
+            total += strengths[rule]
+        if total <= 0.0:
+            if not self.zero_uniform:
+                return None
+            return candidates[int(self._uniform() * len(candidates))]
+        threshold = self._uniform() * total
+        running = 0.0
+        for rule in candidates:
+            running += strengths[rule]
+            if threshold < running:
+                return rule
+        return candidates[-1]  # guards against rounding at the top end

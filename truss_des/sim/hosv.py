@@ -1,0 +1,243 @@
+"""An HOSV as a SimPy process: detector, effector and the rule firing loop (Fig. 1, section 3.2).
+
+Each HOSV senses only its own local state (previous action, where it is, whether beams remain at
+the JEM, whether the beam or vertex at its location is connected), fires one rule by roulette and
+carries out its action. An HOSV carries a beam or connects beams, never both (section 3.2, i).
+
+Two firing modes (SPEC open choice 5):
+
+* ``every_step``: a rule fires every step; travelling one cell takes one step, so "continue" and
+  "stay" are rules like any other (Fig. 8, rules 3 and 4). A wait is a sequence of stays; it is a
+  deadlock when it reaches the deadlock period.
+* ``decision_point``: a rule fires only at the JEM, on arrival and when a wait ends; a trip is one
+  firing, and a wait is ``signal | timeout(remaining patience)``.
+
+In both, moving into a full bay is ``request | timeout(patience)`` — the resource-contention
+timeout that detects deadlock kind (c).
+"""
+
+from __future__ import annotations
+
+import simpy
+
+from truss_des.sim.agent import Agent
+from truss_des.sim.rules import state_index
+from truss_des.sim.world import World
+
+BUILD, CONNECT, RETURN = 1, 2, 3
+JEM, CONSTRUCTION, CONNECTING, SPACE = 0, 1, 2, 3
+TASK_NAMES = {BUILD: "build", CONNECT: "connect", RETURN: "return"}
+
+
+class Hosv:
+    """One robot's body in one iteration, driven by its persistent :class:`Agent`."""
+
+    def __init__(self, agent: Agent, world: World, every_step: bool, period: int) -> None:
+        self.agent = agent
+        self.id = agent.id
+        self.world = world
+        self.env: simpy.Environment = world.env
+        self.every_step = every_step
+        self.period = period
+        self.actions = [rule.action for rule in agent.rule_set.rules]
+        self.position = 0
+        self.bay_request: simpy.resources.resource.Request | None = None
+        self.task: int | None = None
+        self.target: int | None = None
+        self.target_cell = 0
+        self.at_target = False
+        self.carrying = False  # a beam is on board (being brought, held in place, or taken back)
+        self.previous_action = 0  # every iteration starts with "stay" at the JEM (Fig. 8, rule 1)
+        self.wait_since: int | None = None  # waiting for its routine at a location
+        self.blocked_since: int | None = None  # waiting for a slot in a bay
+        self.blocked_bay: int | None = None
+        self.signal: simpy.Event | None = None
+        self.fired: list[tuple[int, int, int | None, int, bool, int]] = []
+
+    # --- detector --------------------------------------------------------------------------------
+
+    @property
+    def location(self) -> int:
+        if self.position == 0:
+            return JEM
+        if self.at_target:
+            return CONSTRUCTION if self.task == BUILD else CONNECTING
+        return SPACE
+
+    def connected(self) -> int:
+        if not self.at_target:
+            return 0
+        if self.task == BUILD:
+            return int(self.world.beam_fixed[self.target])
+        return int(self.world.vertex_connected[self.target])
+
+    def sense(self) -> int:
+        return state_index(self.previous_action, self.location, int(self.world.stock > 0), self.connected())
+
+    # --- effector: what an action changes in the world -----------------------------------------
+
+    def decide(self, action: int) -> bool:
+        """Carry out the decision part of ``action``; False when it cannot be done (acts as stay)."""
+        world = self.world
+        if action == 0:
+            return True
+        if action == 1:
+            if self.carrying and self.task == BUILD:
+                return not self.at_target
+            if not self.carrying:
+                if self.position != 0 or world.stock == 0:
+                    return False
+            beam = world.free_beam()
+            if beam is None:
+                return False
+            if not self.carrying:
+                world.stock -= 1
+                self.carrying = True
+            self._leave_task()
+            self._start(BUILD, beam, world.beam_cell(beam))
+            world.beam_claim[beam] = self
+            return True
+        if action == 2:
+            if self.carrying:
+                return False
+            if self.task == CONNECT and not world.vertex_connected[self.target]:
+                return not self.at_target
+            vertex = world.free_vertex()
+            if vertex is None:
+                return False
+            self._leave_task()
+            self._start(CONNECT, vertex, world.vertex_cell(vertex))
+            world.vertex_claim[vertex] = self
+            return True
+        # action 3: go back to the JEM, taking an unconnected beam back with it
+        if self.position == 0:
+            return False
+        self._leave_task()
+        self._start(RETURN, None, 0)
+        return True
+
+    def _start(self, task: int, target: int | None, cell: int) -> None:
+        self.task, self.target, self.target_cell, self.at_target = task, target, cell, False
+
+    def _leave_task(self) -> None:
+        world = self.world
+        if self.task == BUILD and self.carrying:
+            if self.at_target:
+                world.unplace(self.target)
+            else:
+                world.beam_claim[self.target] = None
+        elif self.task == CONNECT and not world.vertex_connected[self.target]:
+            world.vertex_claim[self.target] = None
+        self.wait_since = None
+        self.at_target = False
+
+    def routine_done(self) -> None:
+        """The world finished this HOSV's routine (its beam or vertex got connected)."""
+        self.wait_since = None
+        if self.task == BUILD:
+            self.carrying = False
+        if self.signal is not None and not self.signal.triggered:
+            self.signal.succeed()
+
+    def _arrive(self) -> None:
+        world = self.world
+        if self.task == RETURN:
+            if self.carrying:
+                world.stock += 1
+                self.carrying = False
+            self.task, self.target = None, None
+            return
+        self.at_target = True
+        self.wait_since = self.env.now
+        if self.task == BUILD:
+            world.place(self, self.target)
+        else:
+            world.try_connect(self.target)
+
+    # --- movement through the corridor ---------------------------------------------------------
+
+    def _move_one_cell(self, patience: float):
+        """Move one cell toward the target (or settle in the current one); False if blocked."""
+        env, world = self.env, self.world
+        start = env.now
+        step = (self.target_cell > self.position) - (self.target_cell < self.position)
+        if step:
+            nxt = self.position + step
+            bay = world.cell_bay[nxt]
+            request = None
+            if bay >= 0:
+                request = world.bays[bay].request()
+                if not request.triggered:
+                    if self.blocked_since is None:
+                        self.blocked_since, self.blocked_bay = start, bay
+                    yield request | env.timeout(patience)
+                    if not request.triggered:
+                        request.cancel()
+                        return False
+            old_bay = world.cell_bay[self.position]
+            if old_bay >= 0:
+                world.vacated(old_bay, self, self.bay_request)
+            self.bay_request = request
+            if bay >= 0:
+                world.occupied(bay, self)
+            self.position = nxt
+            self.blocked_since = self.blocked_bay = None
+        remaining = start + 1 - env.now
+        if remaining > 0:
+            yield env.timeout(remaining)
+        if self.position == self.target_cell:
+            self._arrive()
+        return True
+
+    # --- the process ---------------------------------------------------------------------------
+
+    def _fire(self) -> tuple[int, bool]:
+        state = self.sense()
+        rule = self.agent.choose(state)
+        action = 0 if rule is None else self.actions[rule]
+        performed = self.decide(action)
+        self.fired.append((self.env.now, state, rule, action, performed, self.position))
+        self.previous_action = action
+        return action, performed
+
+    def _travelling(self, action: int, performed: bool) -> bool:
+        return performed and action != 0 and self.task is not None and not self.at_target
+
+    def _expired(self, since: int | None) -> bool:
+        return since is not None and self.env.now - since >= self.period
+
+    def life(self):
+        """Every-step mode: one fired rule and one action per step."""
+        env, world = self.env, self.world
+        while not world.end.triggered:
+            if self._expired(self.wait_since) or self._expired(self.blocked_since):
+                world.declare_deadlock(self)
+                return
+            action, performed = self._fire()
+            if self._travelling(action, performed):
+                yield from self._move_one_cell(1)
+            else:
+                self.blocked_since = self.blocked_bay = None
+                yield env.timeout(1)
+
+    def life_at_decision_points(self):
+        """Decision-point mode: a rule fires at the JEM, on arrival, and when a wait ends."""
+        env, world = self.env, self.world
+        while not world.end.triggered:
+            action, performed = self._fire()
+            if self._travelling(action, performed):
+                while not self.at_target and self.task is not None and not world.end.triggered:
+                    patience = self.period if self.blocked_since is None else self.period - (env.now - self.blocked_since)
+                    moved = yield from self._move_one_cell(patience)
+                    if not moved:
+                        world.declare_deadlock(self)
+                        return
+            elif action == 0 and self.wait_since is not None:
+                self.signal = env.event()
+                patience = self.period - (env.now - self.wait_since)
+                yield self.signal | env.timeout(patience)
+                if not self.signal.triggered and not world.end.triggered:
+                    world.declare_deadlock(self)
+                    return
+            else:
+                yield env.timeout(1)

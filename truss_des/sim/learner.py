@@ -1,0 +1,223 @@
+"""The learning run: iterations from the JEM until the steps converge or the budget runs out.
+
+An iteration (section 3.3) starts with every HOSV and every beam at the JEM and ends at completion,
+at the first deadlock, or at the step cap. Afterwards each HOSV reinforces its own fired sequence:
+Eq. 1 on completion, the configured method of Fig. 3 on deadlock. The next iteration starts again
+from the JEM with the learned strengths.
+
+A run is a function of its configuration: every HOSV's generator is spawned from the run's seed
+through ``numpy.random.SeedSequence``, SimPy orders simultaneous events by (time, priority, id),
+and nothing reads global random state.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter, deque
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+import simpy
+
+from truss_des.config import Config
+from truss_des.sim import deadlock as deadlocks
+from truss_des.sim.agent import Agent
+from truss_des.sim.hosv import Hosv
+from truss_des.sim.learning import apply_updates, completion_deltas, deadlock_deltas
+from truss_des.sim.records import FiredRule, IterationRecord, LocalState, Outcome, RuleRecord, RunSummary
+from truss_des.sim.rules import RuleSet, load_rule_set
+from truss_des.sim.truss import Truss
+from truss_des.sim.world import World
+
+_STATES = [
+    LocalState(p, loc, rem, con) for p in range(4) for loc in range(4) for rem in range(2) for con in range(2)
+]
+
+
+def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> list[Agent]:
+    """One agent per HOSV, each with its own rule set copy and its own generator from the seed."""
+    default = load_rule_set(config.rules.rule_set)
+    overrides = {i: load_rule_set(spec) for i, spec in config.rules.per_hosv.items()}
+    overrides.update(rule_sets or {})
+    streams = np.random.SeedSequence(config.seed).spawn(config.hosv)
+    return [
+        Agent(i, overrides.get(i, default), config.learning.initial_strength,
+              np.random.Generator(np.random.PCG64(streams[i])), config.learning.zero_strength)
+        for i in range(config.hosv)
+    ]
+
+
+@dataclass
+class Episode:
+    """What one iteration left behind before reinforcement."""
+
+    outcome: Outcome
+    steps: int
+    hosvs: list[Hosv]
+    deadlock: deadlocks.DeadlockRecord | None
+    beams_placed: int
+    vertices_connected: int
+    events: int
+
+
+class _CountingEnvironment(simpy.Environment):
+    """A SimPy environment that counts the events it processes (for the benchmark's events/rule)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.processed = 0
+
+    def step(self) -> None:
+        self.processed += 1
+        super().step()
+
+
+def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bool = False) -> Episode:
+    """Run one iteration of the SimPy world with the agents' current strengths."""
+    env = _CountingEnvironment() if count_events else simpy.Environment()
+    world = World(env, config, truss)
+    every_step = config.rules.firing == "every_step"
+    hosvs = [Hosv(agent, world, every_step, config.iteration.deadlock_period) for agent in agents]
+    world.hosvs = hosvs
+    for hosv in hosvs:
+        env.process(hosv.life() if every_step else hosv.life_at_decision_points())
+    cap = env.timeout(config.iteration.max_steps)
+    cap.callbacks.append(lambda _: world.end.triggered or world.end.succeed(Outcome.STEP_CAP))
+    env.run(until=world.end)
+    outcome = world.end.value
+    record = deadlocks.record(world, hosvs) if outcome is Outcome.DEADLOCK else None
+    return Episode(
+        outcome=outcome, steps=int(env.now), hosvs=hosvs, deadlock=record,
+        beams_placed=sum(world.beam_placed), vertices_connected=world.connected_count,
+        events=getattr(env, "processed", 0),
+    )
+
+
+def _deltas(config: Config, episode: Episode, hosv: Hosv) -> list[float]:
+    learning = config.learning
+    n = len(hosv.fired)
+    outcome = episode.outcome
+    if outcome is Outcome.STEP_CAP:
+        if learning.step_cap_reinforcement == "none":
+            return [0.0] * n
+        outcome = Outcome.DEADLOCK
+    if outcome is Outcome.COMPLETE:
+        return completion_deltas(n, learning.R)
+    if learning.deadlock_scope == "waiting" and episode.deadlock is not None:
+        wait = episode.deadlock.waits[hosv.id]
+        if wait.waiting_for is None:
+            return [0.0] * n
+    return deadlock_deltas(learning.method, n, learning.R, learning.G, learning.half)
+
+
+def reinforce(config: Config, episode: Episode) -> tuple[FiredRule, ...]:
+    """Apply each HOSV's reinforcement to its own fired sequence; return the annotated trace."""
+    records: list[FiredRule] = []
+    for hosv in episode.hosvs:
+        deltas = _deltas(config, episode, hosv)
+        rule_ids = [entry[2] for entry in hosv.fired]
+        updates = apply_updates(hosv.agent.strengths, rule_ids, deltas, config.learning.clip)
+        for order, ((now, state, rule, action, performed, position), delta, (before, after)) in enumerate(
+            zip(hosv.fired, deltas, updates), start=1
+        ):
+            records.append(FiredRule(hosv.id, order, now, _STATES[state], rule, action, performed, position,
+                                     before, delta if rule is not None else 0.0, after))
+    return tuple(records)
+
+
+@dataclass
+class Convergence:
+    """'Counted until the values of the steps converge' (section 3.3), made exact.
+
+    Converged at the first iteration that closes a window of ``window`` consecutive completed
+    iterations whose steps lie within ``tolerance`` (relative spread). Any deadlock or step cap
+    restarts the window.
+    """
+
+    window: int
+    tolerance: float
+    recent: deque = field(default_factory=deque)
+
+    def add(self, outcome: Outcome, steps: int) -> bool:
+        if outcome is not Outcome.COMPLETE:
+            self.recent.clear()
+            return False
+        self.recent.append(steps)
+        if len(self.recent) > self.window:
+            self.recent.popleft()
+        if len(self.recent) < self.window:
+            return False
+        low, high = min(self.recent), max(self.recent)
+        return high - low <= self.tolerance * low
+
+    @property
+    def steps(self) -> float:
+        return sum(self.recent) / len(self.recent)
+
+
+class LearningRun:
+    """Iterate, reinforce, and watch for convergence; iterate over it to get each iteration's record."""
+
+    def __init__(self, config: Config, rule_sets: dict[int, RuleSet] | None = None,
+                 count_events: bool = False) -> None:
+        self.config = config
+        self.truss = Truss(config.truss.triangles)
+        self.agents = make_agents(config, rule_sets)
+        self.count_events = count_events
+        self.convergence = Convergence(config.convergence.window, config.convergence.tolerance)
+        self.kinds: Counter[str] = Counter()
+        self.step_caps = 0
+        self.completed = 0
+        self.best_steps: int | None = None
+        self.iterations = 0
+        self.converged_at: int | None = None
+        self.started = time.perf_counter()
+
+    def __iter__(self) -> Iterator[IterationRecord]:
+        budget = self.config.convergence.max_iterations
+        while self.converged_at is None and self.iterations < budget:
+            yield self.step()
+
+    def step(self) -> IterationRecord:
+        """Run and reinforce one iteration."""
+        self.iterations += 1
+        episode = simulate(self.config, self.truss, self.agents, self.count_events)
+        fired = reinforce(self.config, episode)
+        if episode.outcome is Outcome.COMPLETE:
+            self.completed += 1
+            self.best_steps = episode.steps if self.best_steps is None else min(self.best_steps, episode.steps)
+        elif episode.outcome is Outcome.DEADLOCK:
+            self.kinds[episode.deadlock.kind.value] += 1
+        else:
+            self.step_caps += 1
+        if self.convergence.add(episode.outcome, episode.steps):
+            self.converged_at = self.iterations
+        return IterationRecord(
+            number=self.iterations, outcome=episode.outcome, steps=episode.steps, fired=fired,
+            deadlock=episode.deadlock, beams_placed=episode.beams_placed,
+            vertices_connected=episode.vertices_connected, simpy_events=episode.events,
+        )
+
+    def rules(self) -> tuple[RuleRecord, ...]:
+        return tuple(
+            RuleRecord(agent.id, rule_id, rule.condition_text, rule.action, agent.initial[rule_id],
+                       agent.strengths[rule_id])
+            for agent in self.agents for rule_id, rule in enumerate(agent.rule_set.rules)
+        )
+
+    def summary(self) -> RunSummary:
+        converged = self.converged_at is not None
+        return RunSummary(
+            converged=converged, iterations=self.iterations, convergence_iteration=self.converged_at,
+            learned_steps=self.convergence.steps if converged else None, best_steps=self.best_steps,
+            completed_iterations=self.completed, deadlocks_by_kind=dict(sorted(self.kinds.items())),
+            step_caps=self.step_caps, rules=self.rules(),
+        )
+
+
+def learn(config: Config) -> tuple[list[IterationRecord], RunSummary]:
+    """Run a whole learning run in memory (convenient for tests and notebooks)."""
+    run = LearningRun(config)
+    records = list(run)
+    return records, run.summary()

@@ -1,0 +1,150 @@
+"""Typed records the simulation produces: the one interface between the model and storage.
+
+The simulation never talks to a database. It yields an :class:`IterationRecord` per learning
+iteration (and a :class:`RunSummary` at the end); a storage layer, a progress bar or a test consumes
+them. Everything a user may later want to query — the fired-rule trace with every strength update,
+the outcome, and the wait-for snapshot of a deadlock — is here, as plain frozen dataclasses.
+
+Codes follow the paper (section 3.4):
+
+* actions: 0 stay, 1 go to a construction location bringing a beam, 2 go to a connecting
+  location, 3 go back to the JEM;
+* locations: 0 JEM, 1 beam construction location, 2 beam connecting location, 3 space.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+
+class Outcome(str, Enum):
+    """How an iteration ended."""
+
+    COMPLETE = "complete"
+    DEADLOCK = "deadlock"
+    STEP_CAP = "step_cap"
+
+
+class DeadlockKind(str, Enum):
+    """The kinds of Fig. 7, plus ``other`` for anything that fits none of them."""
+
+    ALL_HOLD = "a"  # every HOSV holds a beam: nobody is free to connect
+    ALL_CONNECT = "b"  # every HOSV waits at (or heads to) a connecting location: nobody brings beams
+    BLOCKED = "c"  # an HOSV cannot reach its location past waiting HOSVs in a narrow space
+    OTHER = "other"
+
+
+@dataclass(frozen=True, slots=True)
+class LocalState:
+    """What an HOSV's detector reports: the condition part a rule is matched against."""
+
+    previous_action: int
+    location: int
+    beams_remain: int
+    connected: int
+
+    def as_tuple(self) -> tuple[int, int, int, int]:
+        return (self.previous_action, self.location, self.beams_remain, self.connected)
+
+
+@dataclass(frozen=True, slots=True)
+class FiredRule:
+    """One rule firing of one HOSV, with the strength update it received at the iteration's end.
+
+    ``order`` is the paper's i: 1 for the HOSV's first fired rule in the iteration. ``delta`` is the
+    value of the reinforcement formula (Eqs. 1-6) before clipping; ``strength_after`` is the
+    strength after adding ``delta`` and clipping. Updates are applied in order i = 1..n, so when a
+    rule fires twice its second record's ``strength_before`` is its first record's
+    ``strength_after``. ``rule_id`` is ``None`` when no rule matched (the HOSV then stays).
+    """
+
+    hosv: int
+    order: int
+    time: int
+    state: LocalState
+    rule_id: int | None
+    action: int
+    performed: bool  # False when the action could not be carried out (it then acted as a stay)
+    position: int  # cell index along the corridor, 0 = JEM
+    strength_before: float
+    delta: float
+    strength_after: float
+
+
+@dataclass(frozen=True, slots=True)
+class HosvWait:
+    """An HOSV at the moment a deadlock was detected: where it was, what it held, what it waited for.
+
+    ``waiting_for`` is one of ``None`` (not waiting), ``"connection"`` (holds a placed beam and waits
+    for it to be connected), ``"beams"`` (at a connecting location, waits for beams to arrive),
+    ``"passage"`` (blocked entering a narrow bay). ``target`` names the thing waited for (a beam,
+    a vertex or a bay label); ``blocked_by`` lists the HOSVs holding what it waits for.
+    """
+
+    hosv: int
+    position: int
+    location: int
+    place: str  # human-readable: "JEM", "beam 3 (1-3)", "vertex 2", "space near bay 2"
+    holding: int | None  # beam id held, if any
+    task: str | None  # "build beam 3", "connect vertex 2", "return", or None
+    waiting_for: str | None
+    target: str | None
+    since: int | None
+    blocked_by: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class DeadlockRecord:
+    """The snapshot taken when the first wait exceeded the deadlock period."""
+
+    time: int
+    kind: DeadlockKind
+    detected_by: int  # the HOSV whose wait expired
+    reason: str  # one sentence with the evidence
+    waits: tuple[HosvWait, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class IterationRecord:
+    """Everything about one learning iteration (one attempt from the JEM)."""
+
+    number: int  # 1-based
+    outcome: Outcome
+    steps: int  # simulated time at the end of the iteration
+    fired: tuple[FiredRule, ...]
+    deadlock: DeadlockRecord | None = None
+    beams_placed: int = 0
+    vertices_connected: int = 0
+    simpy_events: int = 0
+
+    @property
+    def fired_count(self) -> int:
+        return len(self.fired)
+
+
+@dataclass(frozen=True, slots=True)
+class RuleRecord:
+    """One rule of one HOSV's rule set, with its strength at the start and at the end of the run."""
+
+    hosv: int
+    rule_id: int
+    condition: str  # e.g. "0 0 1 #"
+    action: int
+    initial_strength: float
+    final_strength: float
+
+
+@dataclass(frozen=True, slots=True)
+class RunSummary:
+    """What a learning run ended with."""
+
+    converged: bool
+    iterations: int  # iterations performed
+    convergence_iteration: int | None  # the paper's computational cost, when converged
+    learned_steps: float | None  # the paper's solution: steps of the converged plan
+    best_steps: int | None  # fewest steps of any completed iteration
+    completed_iterations: int
+    deadlocks_by_kind: dict[str, int] = field(default_factory=dict)
+    step_caps: int = 0
+    rules: tuple[RuleRecord, ...] = ()

@@ -1,0 +1,132 @@
+"""The shared environment of one iteration: the JEM's beam stock, the truss, and the narrow bays.
+
+Space is a corridor of cells: cell 0 is the JEM, bay k sits at cell ``jem_distance + k *
+bay_spacing``, the cells in between are open space. Each bay is a ``simpy.Resource`` whose capacity
+is the number of HOSVs that fit in it at once, workers and passers alike (Fig. 7c): an HOSV going
+to bay k must get a slot in every bay on the way, and a bay full of waiting HOSVs stops the ones
+behind. Every wait is bounded by the deadlock period; the first one that expires ends the iteration
+as a deadlock (section 3.2.2: "HOSVs stay at the beam construction or beam connecting locations
+more than a certain period of time").
+
+The world also carries out the HOSVs' minimum routine (section 3.2, setting iii): a connector at a
+vertex whose beams are all in place connects it, which fixes those beams and frees their holders.
+It holds no learning code: rules and strengths live in :mod:`truss_des.sim.agent`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import simpy
+
+from truss_des.config import Config
+from truss_des.sim.records import Outcome
+from truss_des.sim.truss import Truss
+
+if TYPE_CHECKING:
+    from truss_des.sim.hosv import Hosv
+
+
+class World:
+    """Truss progress, claims on locations, bays as resources, and the iteration's end event."""
+
+    def __init__(self, env: simpy.Environment, config: Config, truss: Truss) -> None:
+        self.env = env
+        self.truss = truss
+        space = config.space
+        beams, vertices = len(truss.beams), truss.vertex_count
+        self.stock = beams  # beams remaining at the JEM
+        self.beam_claim: list[Hosv | None] = [None] * beams  # who brings or holds each beam
+        self.beam_placed = [False] * beams  # beam is at its construction location
+        self.beam_fixed = [False] * beams  # connected at one end at least: its holder may let go
+        self.vertex_claim: list[Hosv | None] = [None] * vertices
+        self.vertex_connected = [False] * vertices
+        self.connected_count = 0
+        self.bay_cells = [space.jem_distance + k * space.bay_spacing for k in range(truss.bay_count)]
+        self.cell_bay = [-1] * (self.bay_cells[-1] + 1)
+        for bay, cell in enumerate(self.bay_cells):
+            self.cell_bay[cell] = bay
+        self.bays = [simpy.Resource(env, capacity=space.bay_capacity) for _ in self.bay_cells]
+        self.bay_users: list[set[int]] = [set() for _ in self.bay_cells]
+        self.hosvs: list[Hosv] = []
+        self.end = env.event()
+        self.deadlock_by: Hosv | None = None
+
+    # --- claims: left-to-right build order (section 3.2.1) -------------------------------------
+
+    def free_beam(self) -> int | None:
+        """The leftmost construction location nobody brings a beam to yet."""
+        for beam, claim in enumerate(self.beam_claim):
+            if claim is None and not self.beam_placed[beam]:
+                return beam
+        return None
+
+    def free_vertex(self) -> int | None:
+        """The leftmost unconnected connecting location no other HOSV is heading to."""
+        for vertex, claim in enumerate(self.vertex_claim):
+            if claim is None and not self.vertex_connected[vertex]:
+                return vertex
+        return None
+
+    def beam_cell(self, beam: int) -> int:
+        return self.bay_cells[self.truss.bay_of_beam(beam)]
+
+    def vertex_cell(self, vertex: int) -> int:
+        return self.bay_cells[self.truss.bay_of_vertex(vertex)]
+
+    # --- the routine: placing and connecting ---------------------------------------------------
+
+    def place(self, hosv: Hosv, beam: int) -> None:
+        self.beam_placed[beam] = True
+        left, right = self.truss.beams[beam].left, self.truss.beams[beam].right
+        self.try_connect(left)
+        self.try_connect(right)
+
+    def unplace(self, beam: int) -> None:
+        self.beam_placed[beam] = False
+        self.beam_claim[beam] = None
+
+    def missing_beams(self, vertex: int) -> list[int]:
+        return [beam for beam in self.truss.incident[vertex] if not self.beam_placed[beam]]
+
+    def try_connect(self, vertex: int) -> None:
+        """Connect ``vertex`` if its connector is there and every incident beam is in place."""
+        if self.vertex_connected[vertex]:
+            return
+        connector = self.vertex_claim[vertex]
+        if connector is None or not connector.at_target:
+            return
+        if any(not self.beam_placed[beam] for beam in self.truss.incident[vertex]):
+            return
+        self.vertex_connected[vertex] = True
+        self.connected_count += 1
+        connector.routine_done()
+        for beam in self.truss.incident[vertex]:
+            if not self.beam_fixed[beam]:
+                self.beam_fixed[beam] = True
+                holder = self.beam_claim[beam]
+                if holder is not None and holder.carrying and holder.target == beam:
+                    holder.routine_done()  # the beam is part of the truss now: let go
+        if self.connected_count == len(self.vertex_connected) and not self.end.triggered:
+            self.end.succeed(Outcome.COMPLETE)
+
+    # --- moving through the bays ---------------------------------------------------------------
+
+    def enter_bay(self, bay: int, hosv: Hosv):
+        """Ask for a slot in ``bay``; the returned request is already granted if there was room."""
+        return self.bays[bay].request()
+
+    def occupied(self, bay: int, hosv: Hosv) -> None:
+        self.bay_users[bay].add(hosv.id)
+
+    def vacated(self, bay: int, hosv: Hosv, request) -> None:
+        self.bay_users[bay].discard(hosv.id)
+        self.bays[bay].release(request)
+
+    # --- ending the iteration ------------------------------------------------------------------
+
+    def declare_deadlock(self, hosv: Hosv) -> None:
+        """The first wait that reaches the deadlock period ends the iteration."""
+        if not self.end.triggered:
+            self.deadlock_by = hosv
+            self.end.succeed(Outcome.DEADLOCK)
