@@ -1,0 +1,35 @@
+"""``truss-des``: the command-line entry point. Each command lives in its own module and is
+registered here; a command parses its options, calls one library function and prints."""
+
+from __future__ import annotations
+
+import typer
+
+from truss_des.cli import run as run_command
+
+app = typer.Typer(
+    name="truss-des",
+    help="Space robots (HOSVs) that learn to build a truss without communication: run, sweep, store, query, audit.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the package version and exit.", is_eager=True),
+) -> None:
+    """Space robots (HOSVs) that learn to build a truss without communication."""
+    if version:
+        from importlib.metadata import version as installed
+
+        typer.echo(f"truss-des {installed('truss-des')}")
+        raise typer.Exit()
+
+
+app.command("run")(run_command.run)
+
+
+def main() -> None:  # pragma: no cover - console entry
+    app()

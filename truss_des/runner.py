@@ -1,0 +1,73 @@
+"""Running one learning run end to end: the only place where the simulation meets storage.
+
+The simulation yields typed records (:mod:`truss_des.sim.records`); a *sink* stores them. The
+sink protocol is small on purpose — begin, one call per iteration, finish — so the database layer
+(:mod:`truss_des.db`), a test double or nothing at all can sit behind it. Interruptions are not
+swallowed: the sink is told the run was ``interrupted`` (or ``failed``) and the exception goes on.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+from truss_des.config import Config
+from truss_des.sim.learner import LearningRun
+from truss_des.sim.records import IterationRecord, RunSummary
+
+
+class RunSink(Protocol):
+    """Where a run's records go. Implemented by :class:`truss_des.db.store.RunStore`."""
+
+    def begin_run(self, config: Config, *, sweep_id: int | None = None, run_key: str | None = None) -> int: ...
+
+    def add_iteration(self, run_id: int, record: IterationRecord) -> None: ...
+
+    def finish_run(self, run_id: int, summary: RunSummary | None, status: str, wall_time: float) -> None: ...
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a finished run reports: its summary, where it was stored, and how long it took."""
+
+    run_id: int | None
+    summary: RunSummary
+    wall_time: float
+    fired_rules: int
+
+
+def execute(
+    config: Config,
+    sink: RunSink | None = None,
+    on_iteration: Callable[[IterationRecord, LearningRun], None] | None = None,
+    *,
+    sweep_id: int | None = None,
+    run_key: str | None = None,
+) -> RunResult:
+    """Learn until convergence or budget, storing every iteration in ``sink`` when one is given."""
+    started = time.perf_counter()
+    run = LearningRun(config)
+    run_id = sink.begin_run(config, sweep_id=sweep_id, run_key=run_key) if sink is not None else None
+    fired = 0
+    try:
+        for record in run:
+            fired += record.fired_count
+            if sink is not None:
+                sink.add_iteration(run_id, record)
+            if on_iteration is not None:
+                on_iteration(record, run)
+    except KeyboardInterrupt:
+        if sink is not None:
+            sink.finish_run(run_id, run.summary(), "interrupted", time.perf_counter() - started)
+        raise
+    except BaseException:
+        if sink is not None:
+            sink.finish_run(run_id, run.summary(), "failed", time.perf_counter() - started)
+        raise
+    summary = run.summary()
+    wall = time.perf_counter() - started
+    if sink is not None:
+        sink.finish_run(run_id, summary, "complete", wall)
+    return RunResult(run_id, summary, wall, fired)
