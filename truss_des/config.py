@@ -14,7 +14,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -90,6 +90,11 @@ class LearningConfig(_Section):
         description="Which HOSVs reinforce on a deadlock: 'all' (the iteration ends for everyone) or "
         "'waiting' (only those waiting at the moment of detection).",
     )
+    sequence: Literal["all", "choices"] = Field(
+        "all",
+        description="Which fired rules form the sequence i = 1..n that Eqs. 1-6 reinforce: 'all' (the paper: "
+        "'all of the fired rules') or 'choices' (only firings where more than one rule matched).",
+    )
     step_cap_reinforcement: Literal["none", "deadlock"] = Field(
         "none",
         description="What an iteration that hit the step cap reinforces: 'none' or as a 'deadlock'.",
@@ -118,9 +123,10 @@ class RulesConfig(_Section):
 class IterationConfig(_Section):
     """How an iteration ends (SPEC open choice 4)."""
 
-    deadlock_period: int = Field(
-        20, ge=1, le=100_000,
-        description="Steps a wait may last (at a location, or for passage) before it is a deadlock. Allowed: 1..100000.",
+    deadlock_period: Optional[int] = Field(
+        None, ge=1, le=100_000,
+        description="Steps a wait may last (at a location, or for passage) before it is a deadlock; unset = two "
+        "round trips between the JEM and the farthest bay (36 steps with the default geometry). Allowed: 1..100000.",
     )
     max_steps: int = Field(
         500, ge=1, le=10_000_000,
@@ -168,6 +174,18 @@ class Config(_Section):
     @property
     def method(self) -> str:
         return self.learning.method
+
+    @property
+    def farthest_cell(self) -> int:
+        """Steps from the JEM to the last bay of the truss."""
+        return self.space.jem_distance + (self.truss.triangles + 1) * self.space.bay_spacing
+
+    @property
+    def deadlock_period(self) -> int:
+        """The configured period, or two round trips to the farthest bay: the longest wait that
+        ordinary work (someone fetching a beam from the JEM, twice) can explain."""
+        explicit = self.iteration.deadlock_period
+        return explicit if explicit is not None else 4 * self.farthest_cell
 
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")

@@ -78,7 +78,7 @@ def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bo
     env = _CountingEnvironment() if count_events else simpy.Environment()
     world = World(env, config, truss)
     every_step = config.rules.firing == "every_step"
-    hosvs = [Hosv(agent, world, every_step, config.iteration.deadlock_period) for agent in agents]
+    hosvs = [Hosv(agent, world, every_step, config.deadlock_period) for agent in agents]
     world.hosvs = hosvs
     for hosv in hosvs:
         env.process(hosv.life() if every_step else hosv.life_at_decision_points())
@@ -95,8 +95,19 @@ def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bo
 
 
 def _deltas(config: Config, episode: Episode, hosv: Hosv) -> list[float]:
+    """One delta per fired rule of ``hosv``: the reinforced sequence, spread back over all firings."""
+    if config.learning.sequence == "all":
+        return _sequence_deltas(config, episode, hosv, len(hosv.fired))
+    table = hosv.agent.table
+    chosen = [k for k, entry in enumerate(hosv.fired) if len(table[entry[1]]) > 1]
+    deltas = [0.0] * len(hosv.fired)
+    for k, delta in zip(chosen, _sequence_deltas(config, episode, hosv, len(chosen))):
+        deltas[k] = delta
+    return deltas
+
+
+def _sequence_deltas(config: Config, episode: Episode, hosv: Hosv, n: int) -> list[float]:
     learning = config.learning
-    n = len(hosv.fired)
     outcome = episode.outcome
     if outcome is Outcome.STEP_CAP:
         if learning.step_cap_reinforcement == "none":
