@@ -1,0 +1,235 @@
+"""The experiment database schema: SQLAlchemy 2.x models, one class per table.
+
+The schema is part of the product (users query it with plain SQL, see ``docs/schema.md``), so it is
+written for people reading it: plural table names, lower-case column names that need no quoting on
+SQLite or PostgreSQL, every constraint named by one naming convention (so migrations can refer to
+them on both backends), and codes that follow the paper (actions 0-3, locations 0-3).
+
+``fired_rules`` is the big table (one row per rule firing, millions per sweep). Its rows are kept
+narrow on purpose: small integers and three doubles, no text. Its primary key
+``(run_id, iteration, hosv, order_i)`` is also the index that fetches one iteration's trace; on
+SQLite the table is ``WITHOUT ROWID`` so rows are stored clustered by that key, with no second
+b-tree to maintain on every insert.
+
+No simulation code lives here and nothing here imports the simulation: the mapping from the
+simulation's records to rows is in :mod:`truss_des.db.writer`.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Double,
+    ForeignKey,
+    ForeignKeyConstraint,
+    Index,
+    Integer,
+    MetaData,
+    SmallInteger,
+    String,
+    Text,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+NAMING_CONVENTION = {
+    "ix": "ix_%(table_name)s_%(column_0_N_name)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_N_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+RUN_STATUSES = ("running", "complete", "interrupted", "failed")
+OUTCOMES = ("complete", "deadlock", "step_cap")
+DEADLOCK_KINDS = ("a", "b", "c", "other")
+
+
+def _one_of(column: str, values: tuple[str, ...], nullable: bool = False) -> str:
+    listed = ", ".join(f"'{value}'" for value in values)
+    rule = f"{column} IN ({listed})"
+    return f"{column} IS NULL OR {rule}" if nullable else rule
+
+
+class Base(DeclarativeBase):
+    """Declarative base whose metadata names every constraint (stable names for migrations)."""
+
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    type_annotation_map = {dict[str, Any]: JSON, datetime: DateTime(timezone=False)}
+
+
+class Sweep(Base):
+    """A named experiment over many runs; identified by the fingerprint of its specification."""
+
+    __tablename__ = "sweeps"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    spec: Mapped[dict[str, Any]]
+    spec_fingerprint: Mapped[str] = mapped_column(String(32), unique=True)
+    root_seed: Mapped[int] = mapped_column(BigInteger)
+    created_at: Mapped[datetime]
+
+
+class Run(Base):
+    """One learning run: its whole configuration, provenance, status and summary."""
+
+    __tablename__ = "runs"
+    __table_args__ = (
+        CheckConstraint(_one_of("status", RUN_STATUSES), name="status"),
+        Index(None, "sweep_id"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    sweep_id: Mapped[int | None] = mapped_column(ForeignKey("sweeps.id", ondelete="CASCADE"))
+    run_key: Mapped[str | None] = mapped_column(String(200), unique=True)
+    status: Mapped[str] = mapped_column(String(16))
+    # the parameters people filter by, as columns; everything is in `config`
+    method: Mapped[str] = mapped_column(String(1))
+    hosv: Mapped[int] = mapped_column(Integer)
+    seed: Mapped[int] = mapped_column(BigInteger)
+    r: Mapped[float] = mapped_column(Double)
+    g: Mapped[float] = mapped_column(Double)
+    firing: Mapped[str] = mapped_column(String(32))
+    rule_set: Mapped[str] = mapped_column(Text)
+    deadlock_period: Mapped[int] = mapped_column(Integer)
+    max_steps: Mapped[int] = mapped_column(Integer)
+    max_iterations: Mapped[int] = mapped_column(Integer)
+    triangles: Mapped[int] = mapped_column(Integer)
+    bay_capacity: Mapped[int] = mapped_column(Integer)
+    config: Mapped[dict[str, Any]]
+    config_fingerprint: Mapped[str] = mapped_column(String(32))
+    package_version: Mapped[str] = mapped_column(String(64))
+    git_commit: Mapped[str | None] = mapped_column(String(64))
+    started_at: Mapped[datetime]
+    finished_at: Mapped[datetime | None]
+    wall_time: Mapped[float | None] = mapped_column(Double)
+    # the summary, written by finish_run
+    converged: Mapped[bool | None] = mapped_column(Boolean)
+    iterations: Mapped[int | None] = mapped_column(Integer)
+    convergence_iteration: Mapped[int | None] = mapped_column(Integer)
+    learned_steps: Mapped[float | None] = mapped_column(Double)
+    best_steps: Mapped[int | None] = mapped_column(Integer)
+    completed_iterations: Mapped[int | None] = mapped_column(Integer)
+    deadlocks: Mapped[int | None] = mapped_column(Integer)
+    deadlocks_a: Mapped[int | None] = mapped_column(Integer)
+    deadlocks_b: Mapped[int | None] = mapped_column(Integer)
+    deadlocks_c: Mapped[int | None] = mapped_column(Integer)
+    deadlocks_other: Mapped[int | None] = mapped_column(Integer)
+    step_caps: Mapped[int | None] = mapped_column(Integer)
+
+
+class Iteration(Base):
+    """One learning iteration (one attempt from the JEM) of a run."""
+
+    __tablename__ = "iterations"
+    __table_args__ = (
+        CheckConstraint(_one_of("outcome", OUTCOMES), name="outcome"),
+        CheckConstraint(_one_of("deadlock_kind", DEADLOCK_KINDS, nullable=True), name="deadlock_kind"),
+    )
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    number: Mapped[int] = mapped_column(Integer, primary_key=True)
+    outcome: Mapped[str] = mapped_column(String(16))
+    steps: Mapped[int] = mapped_column(Integer)
+    fired_count: Mapped[int] = mapped_column(Integer)
+    deadlock_kind: Mapped[str | None] = mapped_column(String(8))
+    beams_placed: Mapped[int] = mapped_column(Integer)
+    vertices_connected: Mapped[int] = mapped_column(Integer)
+    simpy_events: Mapped[int] = mapped_column(Integer)
+
+
+class FiredRule(Base):
+    """One rule firing of one HOSV, with the strength update it received at the iteration's end."""
+
+    __tablename__ = "fired_rules"
+    __table_args__ = (
+        ForeignKeyConstraint(
+            ["run_id", "iteration"], ["iterations.run_id", "iterations.number"], ondelete="CASCADE"
+        ),
+        {"sqlite_with_rowid": False},
+    )
+
+    run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
+    hosv: Mapped[int] = mapped_column(SmallInteger, primary_key=True)
+    order_i: Mapped[int] = mapped_column(Integer, primary_key=True)
+    sim_time: Mapped[int] = mapped_column(Integer)
+    previous_action: Mapped[int] = mapped_column(SmallInteger)
+    location: Mapped[int] = mapped_column(SmallInteger)
+    beams_remain: Mapped[int] = mapped_column(SmallInteger)
+    connected: Mapped[int] = mapped_column(SmallInteger)
+    rule_id: Mapped[int | None] = mapped_column(Integer)
+    action: Mapped[int] = mapped_column(SmallInteger)
+    performed: Mapped[bool] = mapped_column(Boolean)
+    position: Mapped[int] = mapped_column(Integer)
+    strength_before: Mapped[float] = mapped_column(Double)
+    delta: Mapped[float] = mapped_column(Double)
+    strength_after: Mapped[float] = mapped_column(Double)
+
+
+class Deadlock(Base):
+    """The deadlock that ended an iteration: when, which kind of Fig. 7, who detected it, and why."""
+
+    __tablename__ = "deadlocks"
+    __table_args__ = (
+        ForeignKeyConstraint(
+            ["run_id", "iteration"], ["iterations.run_id", "iterations.number"], ondelete="CASCADE"
+        ),
+        CheckConstraint(_one_of("kind", DEADLOCK_KINDS), name="kind"),
+    )
+
+    run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
+    time: Mapped[int] = mapped_column(Integer)
+    kind: Mapped[str] = mapped_column(String(8))
+    detected_by: Mapped[int] = mapped_column(SmallInteger)
+    reason: Mapped[str] = mapped_column(Text)
+
+
+class DeadlockWait(Base):
+    """One HOSV at the moment of a deadlock: where it was, what it held and waited for, and for whom."""
+
+    __tablename__ = "deadlock_waits"
+    __table_args__ = (
+        ForeignKeyConstraint(
+            ["run_id", "iteration"], ["deadlocks.run_id", "deadlocks.iteration"], ondelete="CASCADE"
+        ),
+    )
+
+    run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
+    hosv: Mapped[int] = mapped_column(SmallInteger, primary_key=True)
+    position: Mapped[int] = mapped_column(Integer)
+    location: Mapped[int] = mapped_column(SmallInteger)
+    place: Mapped[str] = mapped_column(String(64))
+    holding: Mapped[int | None] = mapped_column(Integer)
+    task: Mapped[str | None] = mapped_column(String(64))
+    waiting_for: Mapped[str | None] = mapped_column(String(32))
+    target: Mapped[str | None] = mapped_column(Text)
+    since: Mapped[int | None] = mapped_column(Integer)
+    blocked_by: Mapped[str | None] = mapped_column(String(400))
+
+
+class RuleStrength(Base):
+    """One rule of one HOSV's rule set with its strength at the start and at the end of the run."""
+
+    __tablename__ = "rules"
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    hosv: Mapped[int] = mapped_column(SmallInteger, primary_key=True)
+    rule_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    condition: Mapped[str] = mapped_column(String(32))
+    action: Mapped[int] = mapped_column(SmallInteger)
+    initial_strength: Mapped[float] = mapped_column(Double)
+    final_strength: Mapped[float] = mapped_column(Double)
+
+
+TABLES = [Sweep.__table__, Run.__table__, Iteration.__table__, FiredRule.__table__, Deadlock.__table__,
+          DeadlockWait.__table__, RuleStrength.__table__]

@@ -1,0 +1,307 @@
+"""RunStore: the :class:`~truss_des.runner.RunSink` that keeps runs in the experiment database.
+
+Other parts of the project code against exactly this surface: :func:`open_store`, ``begin_sweep``,
+``begin_run``, ``add_iteration``, ``finish_run``, ``completed_run_keys`` and ``run_summaries``.
+
+The store holds one connection for its lifetime (SQLite allows one writer at a time; parallel sweep
+workers each hold their own store and queue on the busy timeout). Every write happens inside one
+transaction (``BEGIN IMMEDIATE`` on SQLite), so a run's rows are always whole iterations, and its
+``status`` column says how far it got: ``running`` while (or if the process died while) it runs,
+then ``complete``, ``interrupted`` or ``failed``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import subprocess
+from collections.abc import Iterable, Iterator
+from datetime import datetime, timezone
+from functools import lru_cache
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import URL, Connection, Engine, delete, insert, select, update
+from sqlalchemy.exc import IntegrityError
+
+from truss_des.config import Config
+from truss_des.db import migrate
+from truss_des.db.engine import DATABASE_ERRORS, check_sqlite_path, make_engine, resolve_url, shown, translate
+from truss_des.db.models import (
+    RUN_STATUSES,
+    Deadlock,
+    DeadlockWait,
+    FiredRule,
+    Iteration,
+    Run,
+    RuleStrength,
+    Sweep,
+)
+from truss_des.db.writer import TraceWriter
+from truss_des.errors import StoreError
+from truss_des.sim.records import IterationRecord, RunSummary
+
+SUMMARY_COLUMNS = ("converged", "iterations", "convergence_iteration", "learned_steps", "best_steps",
+                   "completed_iterations", "deadlocks", "deadlocks_a", "deadlocks_b", "deadlocks_c",
+                   "deadlocks_other", "step_caps")
+
+
+def _now() -> datetime:
+    """Naive UTC: the same value on SQLite and PostgreSQL (``timestamp without time zone``)."""
+    return datetime.now(timezone.utc).replace(tzinfo=None)
+
+
+@lru_cache(maxsize=1)
+def package_version() -> str:
+    try:
+        return version("truss-des")
+    except PackageNotFoundError:  # pragma: no cover - running from a tree that is not installed
+        return "unknown"
+
+
+@lru_cache(maxsize=1)
+def git_commit() -> str | None:
+    """The commit of the source tree the package runs from, or None (installed wheel, no git)."""
+    here = Path(__file__).resolve().parent
+    try:
+        done = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = done.stdout.strip()
+    return commit if done.returncode == 0 and len(commit) >= 7 else None
+
+
+def fingerprint(data: Any) -> str:
+    canonical = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+
+def run_columns(config: Config) -> dict[str, Any]:
+    """The parameters stored as their own columns (all of them are also in ``runs.config``)."""
+    return {
+        "method": config.learning.method, "hosv": config.hosv, "seed": config.seed,
+        "r": config.learning.R, "g": config.learning.G, "firing": config.rules.firing,
+        "rule_set": config.rules.rule_set, "deadlock_period": effective_deadlock_period(config),
+        "max_steps": config.iteration.max_steps, "max_iterations": config.convergence.max_iterations,
+        "triangles": config.truss.triangles, "bay_capacity": config.space.bay_capacity,
+    }
+
+
+def effective_deadlock_period(config: Config) -> int:
+    """The period the run used: the configured one, or the default the configuration derives."""
+    derived = getattr(config, "deadlock_period", None)
+    return derived if derived is not None else config.iteration.deadlock_period
+
+
+def summary_columns(summary: RunSummary) -> dict[str, Any]:
+    kinds = summary.deadlocks_by_kind
+    return {
+        "converged": summary.converged, "iterations": summary.iterations,
+        "convergence_iteration": summary.convergence_iteration, "learned_steps": summary.learned_steps,
+        "best_steps": summary.best_steps, "completed_iterations": summary.completed_iterations,
+        "deadlocks": sum(kinds.values()), "deadlocks_a": kinds.get("a", 0), "deadlocks_b": kinds.get("b", 0),
+        "deadlocks_c": kinds.get("c", 0), "deadlocks_other": kinds.get("other", 0),
+        "step_caps": summary.step_caps,
+    }
+
+
+class RunStore:
+    """Runs, their iterations and traces in one database; use through :func:`open_store`."""
+
+    def __init__(self, engine: Engine, connection: Connection, url: URL, writer: TraceWriter) -> None:
+        self.engine = engine
+        self.url = url
+        self._conn = connection
+        self._writer = writer
+
+    # -- plumbing -------------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def _transaction(self, doing: str, *, read: bool = False, retry_conflicts: bool = False) -> Iterator[Connection]:
+        """One transaction; database errors become StoreError. Reads skip SQLite's write lock.
+
+        With ``retry_conflicts`` an IntegrityError is passed on so the caller can retry a
+        get-or-create that raced another worker.
+        """
+        if self._conn.closed:
+            raise StoreError("the store is closed")
+        self._conn.info["deferred"] = read
+        try:
+            with self._conn.begin():
+                yield self._conn
+        except IntegrityError as exc:
+            if retry_conflicts:
+                raise
+            raise translate(exc, self.url, doing) from None
+        except DATABASE_ERRORS as exc:
+            raise translate(exc, self.url, doing) from None
+        finally:
+            self._conn.info["deferred"] = False
+
+    def _flush(self, connection: Connection) -> None:
+        self._writer.write(connection)
+
+    def flush(self) -> None:
+        """Write every buffered iteration now, in one transaction."""
+        if self._writer.pending:
+            with self._transaction("writing iterations to"):
+                self._writer.write(self._conn)
+            self._writer.written()
+
+    # -- the API --------------------------------------------------------------------------------
+
+    def begin_sweep(self, name: str, spec: dict, root_seed: int) -> int:
+        """The id of the sweep with this spec and root seed, creating it on first use (resumable)."""
+        key = fingerprint({"spec": spec, "root_seed": root_seed})
+        for _ in range(2):  # a concurrent worker may create it between our select and insert
+            try:
+                with self._transaction("recording the sweep in", retry_conflicts=True) as conn:
+                    found = conn.scalar(select(Sweep.id).where(Sweep.spec_fingerprint == key))
+                    if found is not None:
+                        return found
+                    result = conn.execute(insert(Sweep).values(
+                        name=name, spec=spec, spec_fingerprint=key, root_seed=root_seed, created_at=_now()))
+                    return result.inserted_primary_key[0]
+            except IntegrityError:
+                continue
+        raise StoreError(f"could not record sweep {name!r} in {shown(self.url)}")  # pragma: no cover
+
+    def begin_run(self, config: Config, *, sweep_id: int | None = None, run_key: str | None = None) -> int:
+        """Insert a run with status 'running'; a not-complete run with the same key is replaced."""
+        self.flush()
+        values = dict(
+            sweep_id=sweep_id, run_key=run_key, status="running", **run_columns(config), config=config.to_dict(),
+            config_fingerprint=config.fingerprint(), package_version=package_version(), git_commit=git_commit(),
+            started_at=_now(),
+        )
+        with self._transaction("starting a run in") as conn:
+            if run_key is not None:
+                self._replace_unfinished(conn, run_key)
+            return conn.execute(insert(Run).values(**values)).inserted_primary_key[0]
+
+    def _replace_unfinished(self, conn: Connection, run_key: str) -> None:
+        row = conn.execute(select(Run.id, Run.status).where(Run.run_key == run_key)).first()
+        if row is None:
+            return
+        if row.status == "complete":
+            raise StoreError(f"run {run_key!r} is already stored complete (run {row.id}) in {shown(self.url)}; "
+                             "it is not run again")
+        delete_run(conn, row.id)
+
+    def add_iteration(self, run_id: int, record: IterationRecord) -> None:
+        """Buffer one iteration; the buffer is written in one transaction when a batch is due."""
+        self._writer.add(run_id, record)
+        if self._writer.due():
+            self.flush()
+
+    def finish_run(self, run_id: int, summary: RunSummary | None, status: str, wall_time: float) -> None:
+        """Write buffered iterations, the summary, the rule strengths and the final status; commit."""
+        if status not in RUN_STATUSES:
+            raise ValueError(f"unknown run status {status!r}; allowed: {', '.join(RUN_STATUSES)}")
+        values: dict[str, Any] = {"status": status, "finished_at": _now(), "wall_time": wall_time}
+        if summary is not None:
+            values.update(summary_columns(summary))
+        with self._transaction("finishing a run in") as conn:
+            self._writer.write(conn)
+            conn.execute(update(Run).where(Run.id == run_id).values(**values))
+            if summary is not None and summary.rules:
+                conn.execute(delete(RuleStrength).where(RuleStrength.run_id == run_id))
+                conn.execute(insert(RuleStrength), [
+                    {"run_id": run_id, "hosv": r.hosv, "rule_id": r.rule_id, "condition": r.condition,
+                     "action": r.action, "initial_strength": r.initial_strength, "final_strength": r.final_strength}
+                    for r in summary.rules
+                ])
+        self._writer.written()
+
+    def completed_run_keys(self, keys: Iterable[str]) -> set[str]:
+        """Which of ``keys`` are stored with status 'complete' (a resumed sweep skips those)."""
+        wanted = list(dict.fromkeys(keys))
+        self.flush()
+        found: set[str] = set()
+        with self._transaction("reading runs from", read=True) as conn:
+            for start in range(0, len(wanted), 500):
+                chunk = wanted[start:start + 500]
+                query = select(Run.run_key).where(Run.run_key.in_(chunk), Run.status == "complete")
+                found.update(conn.scalars(query))
+        return found
+
+    def run_summaries(self, sweep_id: int) -> list[dict[str, Any]]:
+        """One dict per run of the sweep, in run order: key, status, parameters and summary columns."""
+        self.flush()
+        columns = [Run.id.label("run_id"), Run.run_key, Run.status, Run.method, Run.hosv, Run.seed,
+                   Run.config_fingerprint, Run.wall_time] + [getattr(Run, name) for name in SUMMARY_COLUMNS]
+        with self._transaction("reading runs from", read=True) as conn:
+            rows = conn.execute(select(*columns).where(Run.sweep_id == sweep_id).order_by(Run.id))
+            return [dict(row._mapping) for row in rows]
+
+    # -- lifetime -------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Write what is buffered, then release the connection (SQLite checkpoints its WAL here)."""
+        try:
+            if not self._conn.closed:
+                self.flush()
+        finally:
+            self._conn.close()
+            self.engine.dispose()
+
+    def __enter__(self) -> RunStore:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        with contextlib.suppress(StoreError):  # keep the original exception, not a follow-up one
+            self.close()
+        if not self._conn.closed:  # pragma: no cover - close failed before releasing
+            self._conn.close()
+
+
+def delete_run(conn: Connection, run_id: int) -> None:
+    """Remove a run and every row that belongs to it, children first (no reliance on cascades)."""
+    for model in (DeadlockWait, Deadlock, FiredRule, Iteration, RuleStrength):
+        conn.execute(delete(model).where(model.run_id == run_id))
+    conn.execute(delete(Run).where(Run.id == run_id))
+
+
+def connect(target: str | Path | URL, *, must_exist: bool = False) -> tuple[Engine, Connection, URL]:
+    """Resolve ``target``, check it, and open one connection; every failure is a StoreError."""
+    url = resolve_url(target)
+    check_sqlite_path(url, must_exist=must_exist)
+    engine = make_engine(url)
+    try:
+        connection = engine.connect()
+    except DATABASE_ERRORS as exc:
+        engine.dispose()
+        raise translate(exc, url, "connecting to") from None
+    return engine, connection, url
+
+
+def open_store(target: str | Path | URL, *, batch_rows: int = 50_000, batch_seconds: float = 2.0) -> RunStore:
+    """Open (creating at the current schema if new) the database ``target`` for storing runs.
+
+    ``target`` is a SQLite file path or any SQLAlchemy URL. Refuses, with a StoreError that says what
+    to do, anything it cannot safely write to: see :mod:`truss_des.db.engine` and
+    :mod:`truss_des.db.migrate` for the cases.
+    """
+    engine, connection, url = connect(target)
+    try:
+        connection.info["deferred"] = False
+        with connection.begin():  # takes the write lock: a read-only database fails here, not mid-run
+            pass
+        migrate.ensure_current(connection, shown(url))
+        if connection.in_transaction():
+            connection.commit()
+    except StoreError:
+        connection.close()
+        engine.dispose()
+        raise
+    except DATABASE_ERRORS as exc:
+        connection.close()
+        engine.dispose()
+        raise translate(exc, url, "opening") from None
+    return RunStore(engine, connection, url, TraceWriter(batch_rows, batch_seconds))

@@ -1,0 +1,157 @@
+"""The trace writer: the simulation's records become rows, buffered and written in bulk.
+
+A default run fires ~60 000 rules in well under a second of simulation, so one ORM object (or one
+INSERT round trip) per row would cost more than the simulation itself. Instead each iteration is
+turned into plain tuples with C-level attribute getters, kept in a buffer, and written in one
+transaction per batch through the DBAPI's ``executemany``. Fired-rule rows go as multi-row
+``INSERT ... VALUES (...), (...)`` statements (100 rows each), which on SQLite roughly halves the
+per-row cost of executemany by amortising statement reset and the GIL round trip.
+
+A batch only ever holds whole iterations, and a batch is written in one transaction, so a crash or
+Ctrl-C leaves no half-written iteration: what is in the database is exactly the iterations that
+completed, and the run's status says how far it got.
+"""
+
+from __future__ import annotations
+
+import time
+from itertools import chain
+from operator import attrgetter
+from typing import Any
+
+from sqlalchemy import Connection, insert
+
+from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration
+from truss_des.sim.records import IterationRecord
+
+FIRED_COLUMNS = ("run_id", "iteration", "hosv", "order_i", "sim_time", "previous_action", "location",
+                 "beams_remain", "connected", "rule_id", "action", "performed", "position",
+                 "strength_before", "delta", "strength_after")
+ITERATION_COLUMNS = ("run_id", "number", "outcome", "steps", "fired_count", "deadlock_kind", "beams_placed",
+                     "vertices_connected", "simpy_events")
+DEADLOCK_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason")
+WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", "holding", "task",
+                "waiting_for", "target", "since", "blocked_by")
+
+ROWS_PER_STATEMENT = 100
+_fired_fields = attrgetter("hosv", "order", "time", "state.previous_action", "state.location",
+                           "state.beams_remain", "state.connected", "rule_id", "action", "performed",
+                           "position", "strength_before", "delta", "strength_after")
+
+
+def iteration_row(run_id: int, record: IterationRecord) -> tuple:
+    kind = record.deadlock.kind.value if record.deadlock is not None else None
+    return (run_id, record.number, record.outcome.value, record.steps, record.fired_count, kind,
+            record.beams_placed, record.vertices_connected, record.simpy_events)
+
+
+def fired_rows(run_id: int, record: IterationRecord) -> list[tuple]:
+    key = (run_id, record.number)
+    return [key + fields for fields in map(_fired_fields, record.fired)]
+
+
+def deadlock_rows(run_id: int, record: IterationRecord) -> tuple[list[tuple], list[tuple]]:
+    deadlock = record.deadlock
+    if deadlock is None:
+        return [], []
+    head = [(run_id, record.number, deadlock.time, deadlock.kind.value, deadlock.detected_by, deadlock.reason)]
+    waits = [
+        (run_id, record.number, w.hosv, w.position, w.location, w.place, w.holding, w.task, w.waiting_for,
+         w.target, w.since, ",".join(map(str, w.blocked_by)) or None)
+        for w in deadlock.waits
+    ]
+    return head, waits
+
+
+def _placeholder(paramstyle: str) -> str | None:
+    return {"qmark": "?", "format": "%s", "pyformat": "%s"}.get(paramstyle)
+
+
+class TraceWriter:
+    """Buffers whole iterations and writes them in bulk; the caller owns the transaction."""
+
+    def __init__(self, batch_rows: int = 50_000, batch_seconds: float = 2.0) -> None:
+        self.batch_rows = batch_rows
+        self.batch_seconds = batch_seconds
+        self._pending: list[tuple[tuple, list[tuple], list[tuple], list[tuple]]] = []
+        self._pending_rows = 0
+        self._since = time.monotonic()
+
+    def add(self, run_id: int, record: IterationRecord) -> None:
+        """Convert one iteration to rows and buffer it (one append: never half-buffered)."""
+        heads, waits = deadlock_rows(run_id, record)
+        self._pending.append((iteration_row(run_id, record), fired_rows(run_id, record), heads, waits))
+        self._pending_rows += record.fired_count
+
+    @property
+    def pending(self) -> int:
+        """Buffered iterations not yet written."""
+        return len(self._pending)
+
+    def due(self) -> bool:
+        """Time to write: enough rows buffered, or the oldest buffered row is getting old."""
+        if not self._pending:
+            return False
+        return self._pending_rows >= self.batch_rows or time.monotonic() - self._since >= self.batch_seconds
+
+    def pending_runs(self) -> set[int]:
+        return {entry[0][0] for entry in self._pending}
+
+    def write(self, connection: Connection) -> int:
+        """Write every buffered iteration on ``connection`` (inside the caller's transaction).
+
+        The buffer is cleared by :meth:`written` once the caller has committed, so a failed or
+        interrupted transaction can be retried with nothing lost.
+        """
+        if not self._pending:
+            return 0
+        iterations = [entry[0] for entry in self._pending]
+        fired = list(chain.from_iterable(entry[1] for entry in self._pending))
+        heads = list(chain.from_iterable(entry[2] for entry in self._pending))
+        waits = list(chain.from_iterable(entry[3] for entry in self._pending))
+        bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations, rows_per_statement=1)
+        bulk_insert(connection, FiredRule.__tablename__, FIRED_COLUMNS, fired)
+        bulk_insert(connection, Deadlock.__tablename__, DEADLOCK_COLUMNS, heads, rows_per_statement=1)
+        bulk_insert(connection, DeadlockWait.__tablename__, WAIT_COLUMNS, waits, rows_per_statement=1)
+        return len(fired)
+
+    def written(self) -> None:
+        """The caller committed: forget the buffered iterations."""
+        self._pending = []
+        self._pending_rows = 0
+        self._since = time.monotonic()
+
+
+def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], rows: list[tuple],
+                rows_per_statement: int = ROWS_PER_STATEMENT) -> None:
+    """INSERT ``rows`` through the DBAPI cursor's executemany, ``rows_per_statement`` rows per statement.
+
+    Falls back to SQLAlchemy Core for drivers whose parameter style we do not render.
+    """
+    if not rows:
+        return
+    mark = _placeholder(connection.dialect.paramstyle)
+    if mark is None:  # pragma: no cover - only for drivers other than sqlite3 / psycopg
+        model_table = {t.name: t for t in _tables()}[table]
+        connection.execute(insert(model_table), [dict(zip(columns, row)) for row in rows])
+        return
+    width = len(columns)
+    one = "(" + ", ".join([mark] * width) + ")"
+    head = f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
+    cursor = connection.connection.cursor()
+    try:
+        k = max(1, rows_per_statement)
+        whole = len(rows) - len(rows) % k if k > 1 else 0
+        if whole:
+            flat = [tuple(chain.from_iterable(rows[i:i + k])) for i in range(0, whole, k)]
+            cursor.executemany(head + ", ".join([one] * k), flat)
+        if whole < len(rows):
+            cursor.executemany(head + one, rows[whole:])
+    finally:
+        cursor.close()
+
+
+def _tables() -> list[Any]:  # pragma: no cover - fallback path only
+    from truss_des.db.models import TABLES
+
+    return TABLES
