@@ -146,7 +146,7 @@ class ConvergenceConfig(_Section):
         description="Allowed relative spread (max-min)/min of steps inside the window (0 = identical). Allowed: 0..1.",
     )
     max_iterations: int = Field(
-        500, ge=1, le=10_000_000,
+        1000, ge=1, le=10_000_000,
         description="Iteration budget: a run not converged after this many iterations is reported as not converged. "
         "Allowed: 1..1e7.",
     )
