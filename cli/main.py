@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import typer
 
+from truss_des.cli import db as db_command
+from truss_des.cli import query as query_command
 from truss_des.cli import run as run_command
 
 app = typer.Typer(
@@ -29,6 +31,8 @@ def _root(
 
 
 app.command("run")(run_command.run)
+app.command("query", cls=query_command.QueryCommand)(query_command.query)
+app.add_typer(db_command.app, name="db")
 
 
 def main() -> None:  # pragma: no cover - console entry

@@ -99,11 +99,22 @@ def _sqlite_on_connect(dbapi_connection, _record) -> None:
     cursor = dbapi_connection.cursor()
     cursor.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
     cursor.execute("PRAGMA foreign_keys = ON")
-    mode = cursor.execute("PRAGMA journal_mode").fetchone()[0]
-    if mode.lower() != "wal" and not dbapi_connection.in_transaction:
-        cursor.execute("PRAGMA journal_mode = WAL")
     cursor.execute("PRAGMA synchronous = NORMAL")
     cursor.close()
+
+
+def enable_wal(connection) -> None:
+    """Switch a SQLite database to WAL (persistent, so done once, after the schema check accepted it:
+    a database we refuse is never modified, not even its journal mode)."""
+    if connection.dialect.name != "sqlite":
+        return
+    if connection.in_transaction():
+        connection.commit()
+    mode = connection.exec_driver_sql("PRAGMA journal_mode").scalar()
+    if str(mode).lower() != "wal":
+        connection.exec_driver_sql("PRAGMA journal_mode = WAL")
+    if connection.in_transaction():
+        connection.commit()
 
 
 def _sqlite_on_begin(connection) -> None:

@@ -95,13 +95,11 @@ def ensure_current(connection: Connection, shown_url: str) -> None:
 
 
 def upgrade_database(connection: Connection, shown_url: str) -> tuple[str | None, str]:
-    """``truss-des db upgrade``: migrate an existing or new database to head; refuse newer ones."""
+    """``truss-des db upgrade``: migrate an older or new database to head; refuse newer or foreign ones."""
     found = state(connection)
     before = current(connection)
-    if found == "new":
-        ensure_current(connection, shown_url)
-    if found == "foreign":
-        ensure_current(connection, shown_url)
+    if found in ("new", "foreign"):
+        ensure_current(connection, shown_url)  # raises the matching refusal, touching nothing
     if found != "head":
         upgrade(connection)
     return before, head()

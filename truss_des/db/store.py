@@ -28,7 +28,7 @@ from sqlalchemy.exc import IntegrityError
 
 from truss_des.config import Config
 from truss_des.db import migrate
-from truss_des.db.engine import DATABASE_ERRORS, check_sqlite_path, make_engine, resolve_url, shown, translate
+from truss_des.db.engine import DATABASE_ERRORS, check_sqlite_path, enable_wal, make_engine, resolve_url, shown, translate
 from truss_des.db.models import (
     RUN_STATUSES,
     Deadlock,
@@ -296,6 +296,7 @@ def open_store(target: str | Path | URL, *, batch_rows: int = 50_000, batch_seco
         migrate.ensure_current(connection, shown(url))
         if connection.in_transaction():
             connection.commit()
+        enable_wal(connection)
     except StoreError:
         connection.close()
         engine.dispose()
