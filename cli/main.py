@@ -8,6 +8,7 @@ import typer
 from truss_des.cli import db as db_command
 from truss_des.cli import query as query_command
 from truss_des.cli import run as run_command
+from truss_des.cli import sweep as sweep_command
 
 app = typer.Typer(
     name="truss-des",
@@ -33,6 +34,7 @@ def _root(
 app.command("run")(run_command.run)
 app.command("query", cls=query_command.QueryCommand)(query_command.query)
 app.add_typer(db_command.app, name="db")
+app.command("sweep")(sweep_command.sweep)
 
 
 def main() -> None:  # pragma: no cover - console entry

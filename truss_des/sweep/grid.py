@@ -200,8 +200,14 @@ def _validate_points(spec: SweepSpec) -> None:
     for dotted, values in spec.grid.items():
         for value in values:
             _config({**spec.base, "seed": 0}, {dotted: value})
+    rule_sets: set[str] = set()
     for point in _points(spec):
-        _config({**spec.base, "seed": 0}, point)
+        config = _config({**spec.base, "seed": 0}, point)
+        rule_sets.update([config.rules.rule_set, *config.rules.per_hosv.values()])
+    from truss_des.sim.rules import load_rule_set  # a missing rule file fails here, not in run 1 of 150
+
+    for name in sorted(rule_sets):
+        load_rule_set(name)
 
 
 def _config(base: dict[str, Any], point: dict[str, Any]) -> Config:

@@ -1,0 +1,115 @@
+"""Copying one run from a worker's private SQLite file into the sweep's database, in one transaction.
+
+With SQLite only the sweep process writes (SQLite has one writer at a time; many processes queueing
+for the lock would serialise the runs' writes anyway). Workers therefore store each run with the
+normal store into a private file of the same schema, and the sweep process copies it here: the run
+row was created by ``RunStore.begin_run`` (which also removes a stale unfinished run with the same
+key), and this fills in everything else. Children rows are ``INSERT ... SELECT`` from the attached
+file, all in one ``BEGIN IMMEDIATE`` transaction that also sets the run's final status — so a crash
+at any moment leaves either the whole run or a ``running`` row the next sweep redoes.
+
+The copy follows the schema rather than naming its columns: every table whose foreign keys lead
+(directly or through other tables) to ``runs.id`` has those columns rewritten to the new run id, and
+every other column is copied as it is. A table added by a later migration is copied without a change
+here; a table the copy cannot place (rows in a table unrelated to runs) is an error, not a loss.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+
+RUNS = "runs"
+KEPT_RUN_COLUMNS = ("id", "sweep_id", "run_key")  # set by begin_run in the main database
+SKIPPED_TABLES = ("alembic_version", "sweeps")
+BUSY_TIMEOUT_S = 60.0
+
+
+class MergeError(RuntimeError):
+    """The worker's file cannot be copied into the main database (a schema mismatch: a bug)."""
+
+
+def _tables(connection: sqlite3.Connection, schema: str) -> list[str]:
+    rows = connection.execute(
+        f"SELECT name FROM {schema}.sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY name"
+    )
+    return [name for (name,) in rows]
+
+
+def _columns(connection: sqlite3.Connection, schema: str, table: str) -> list[str]:
+    return [row[1] for row in connection.execute(f'PRAGMA {schema}.table_info("{table}")')]
+
+
+def run_id_columns(connection: sqlite3.Connection, schema: str = "main") -> dict[str, set[str]]:
+    """For every table, the columns that hold a ``runs.id`` (followed through composite foreign keys)."""
+    tables = _tables(connection, schema)
+    links: list[tuple[str, str, str, str]] = []
+    for table in tables:
+        for row in connection.execute(f'PRAGMA {schema}.foreign_key_list("{table}")'):
+            links.append((table, row[3], row[2], row[4]))  # (table, from, referred table, to)
+    holds: dict[str, set[str]] = {RUNS: {"id"}}
+    changed = True
+    while changed:
+        changed = False
+        for table, column, referred, to in links:
+            if to in holds.get(referred, set()) and column not in holds.setdefault(table, set()):
+                holds[table].add(column)
+                changed = True
+    holds.pop(RUNS)
+    return {table: columns for table, columns in holds.items() if columns}
+
+
+def merge_run(main_db: Path, part: Path, run_id: int) -> int:
+    """Copy the single run stored in ``part`` into ``main_db`` as run ``run_id``; return rows copied."""
+    connection = sqlite3.connect(str(main_db), timeout=BUSY_TIMEOUT_S, isolation_level=None)
+    try:
+        connection.execute("ATTACH DATABASE ? AS part", (str(part),))
+        connection.execute("BEGIN IMMEDIATE")
+        try:
+            copied = _copy(connection, run_id)
+            connection.execute("COMMIT")
+        except BaseException:
+            connection.execute("ROLLBACK")
+            raise
+        connection.execute("DETACH DATABASE part")
+        return copied
+    finally:
+        connection.close()
+
+
+def _copy(connection: sqlite3.Connection, run_id: int) -> int:
+    runs = connection.execute("SELECT id FROM part.runs").fetchall()
+    if len(runs) != 1:
+        raise MergeError(f"a worker's run file must hold exactly one run, found {len(runs)}")
+    if connection.execute("SELECT count(*) FROM main.runs WHERE id = ?", (run_id,)).fetchone()[0] != 1:
+        raise MergeError(f"run {run_id} was not begun in the main database")
+    source_tables = set(_tables(connection, "part"))
+    missing = source_tables - set(_tables(connection, "main"))
+    if missing:
+        raise MergeError(f"the main database has no table {', '.join(sorted(missing))}: different schema versions")
+    run_columns = run_id_columns(connection, "part")
+    copied = 0
+    for table in sorted(source_tables - {RUNS, *SKIPPED_TABLES}, key=lambda t: _depth(connection, t)):
+        if table not in run_columns:
+            if connection.execute(f'SELECT count(*) FROM part."{table}"').fetchone()[0]:
+                raise MergeError(f"table {table} has rows that belong to no run; cannot copy them")
+            continue
+        columns = _columns(connection, "part", table)
+        selected = ", ".join("?" if column in run_columns[table] else f'"{column}"' for column in columns)
+        names = ", ".join(f'"{column}"' for column in columns)
+        params = [run_id] * sum(column in run_columns[table] for column in columns)
+        cursor = connection.execute(f'INSERT INTO main."{table}" ({names}) SELECT {selected} FROM part."{table}"',
+                                    params)
+        copied += cursor.rowcount
+    columns = [c for c in _columns(connection, "part", RUNS) if c not in KEPT_RUN_COLUMNS]
+    names = ", ".join(f'"{column}"' for column in columns)
+    connection.execute(f"UPDATE main.runs SET ({names}) = (SELECT {names} FROM part.runs) WHERE id = ?", (run_id,))
+    return copied
+
+
+def _depth(connection: sqlite3.Connection, table: str, seen: frozenset[str] = frozenset()) -> int:
+    """Parents before children, so the foreign keys hold at every insert."""
+    referred = {row[2] for row in connection.execute(f'PRAGMA part.foreign_key_list("{table}")')} - {table}
+    if not referred or table in seen:
+        return 0
+    return 1 + max(_depth(connection, parent, seen | {table}) for parent in referred)

@@ -1,0 +1,268 @@
+"""A sweep as library functions: plan the runs, execute what is missing, collect the results.
+
+The command line (``truss-des sweep``) only parses options and prints; everything a sweep decides
+is here, so notebooks and tests drive sweeps the same way.
+
+Exactly once. Every run has a key (the fingerprint of its resolved configuration, unique in the
+``runs`` table). Planning asks the database which keys are already ``complete`` and skips them; every
+other run is computed, and storing it goes through ``begin_run``, which removes a stale
+``running``/``interrupted``/``failed`` run of the same key first. A run's rows are committed with its
+final status, so after ``kill -9`` or a power cut the database holds complete runs and at most a few
+unfinished ones, which the next invocation of the same command redoes. Nothing depends on which
+worker computed what: a run's seed comes from the sweep's root seed and its replicate
+(:mod:`truss_des.sweep.seeds`).
+
+Who writes. SQLite has one writer, so the sweep process does all writes: workers return each run
+as a private SQLite file that is merged in one transaction (:mod:`truss_des.sweep.merge`). With a
+server database (PostgreSQL) every worker opens its own store and writes its own runs.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from truss_des.config import ConfigError
+from truss_des.errors import StoreError
+from truss_des.sweep.executors import WorkerLost, make_executor
+from truss_des.sweep.grid import PlannedRun, SweepSpec, expand
+from truss_des.sweep.merge import merge_run
+from truss_des.sweep.worker import RunOutcome, RunTask, compute
+
+RETRIES_AFTER_WORKER_LOSS = 1
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The runs of a sweep, split into those to compute and those already complete in the database."""
+
+    spec: SweepSpec
+    runs: list[PlannedRun]
+    stored: frozenset[str]
+
+    @property
+    def todo(self) -> list[PlannedRun]:
+        return [run for run in self.runs if run.key not in self.stored]
+
+    @property
+    def reused(self) -> list[PlannedRun]:
+        return [run for run in self.runs if run.key in self.stored]
+
+
+@dataclass
+class SweepReport:
+    """What a sweep did: which runs it reused, computed and failed, and how long it took."""
+
+    plan: Plan
+    sweep_id: int | None
+    executor: str
+    workers: int
+    outcomes: dict[str, RunOutcome] = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    @property
+    def computed(self) -> list[RunOutcome]:
+        return [o for o in self.outcomes.values() if o.status in ("complete", "stored")]
+
+    @property
+    def failed(self) -> list[RunOutcome]:
+        return [o for o in self.outcomes.values() if o.status not in ("complete", "stored")]
+
+
+def _url(db: str):
+    from truss_des.db.engine import resolve_url
+
+    return resolve_url(db)
+
+
+def is_sqlite(db: str) -> bool:
+    from truss_des.db.engine import is_sqlite as sqlite_url
+
+    return sqlite_url(_url(db))
+
+
+def sqlite_path(db: str) -> Path | None:
+    from truss_des.db.engine import sqlite_file
+
+    url = _url(db)
+    return sqlite_file(url) if is_sqlite(db) else None
+
+
+def plan(spec: SweepSpec, store) -> Plan:
+    """Expand ``spec`` and look up which of its runs are complete in ``store``."""
+    runs = expand(spec)
+    return Plan(spec, runs, frozenset(store.completed_run_keys([run.key for run in runs])))
+
+
+def preview(spec: SweepSpec, db: str) -> Plan:
+    """The plan against ``db`` without creating or changing it (``--dry-run``)."""
+    path = sqlite_path(db)
+    if path is not None and not path.exists():
+        return Plan(spec, expand(spec), frozenset())
+    from truss_des.db.store import open_store
+
+    with open_store(db) as store:
+        return plan(spec, store)
+
+
+def choose_transport(executor: str, db: str) -> str:
+    """How finished runs reach ``db`` for this executor (see :mod:`truss_des.sweep.worker`)."""
+    if executor == "local" or not is_sqlite(db):
+        return "direct"
+    return "bytes" if executor == "dask" else "file"
+
+
+def run_sweep(
+    spec: SweepSpec,
+    db: str,
+    *,
+    executor: str = "process",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    transport: str | None = None,
+    on_plan: Callable[[Plan], None] | None = None,
+    on_result: Callable[[PlannedRun, RunOutcome], None] | None = None,
+) -> SweepReport:
+    """Compute every run of ``spec`` that ``db`` does not hold complete, and store it there.
+
+    Validation happens before the database is touched: an unusable executor, worker count or
+    scheduler address raises :class:`ConfigError` with nothing written.
+    """
+    started = time.perf_counter()
+    pool = make_executor(executor, workers, scheduler)
+    mode = transport or choose_transport(executor, db)
+    if mode == "file" and executor == "dask":
+        raise ConfigError("transport 'file' needs the workers on this machine; use 'bytes' with Dask")
+    from truss_des.db.store import open_store
+
+    with pool, open_store(db) as store, tempfile.TemporaryDirectory(prefix="truss-des-sweep-") as scratch:
+        sweep_id = store.begin_sweep(spec.name, spec.to_dict(), spec.root_seed)
+        the_plan = plan(spec, store)
+        report = SweepReport(the_plan, sweep_id, pool.name, pool.workers)
+        if on_plan is not None:
+            on_plan(the_plan)
+        by_key = {run.key: run for run in the_plan.todo}
+        tasks = [RunTask(run.key, run.config, sweep_id, mode, db if mode == "direct" else None, scratch)
+                 for run in the_plan.todo]
+        deliver = _Delivery(store, db, sweep_id, by_key, Path(scratch))
+        fn = partial(compute, store=store) if executor == "local" else compute
+        try:
+            for attempt in range(1 + RETRIES_AFTER_WORKER_LOSS):
+                lost = []
+                for task, result in pool.map(fn, tasks):
+                    if isinstance(result, WorkerLost) and attempt < RETRIES_AFTER_WORKER_LOSS:
+                        lost.append(task)
+                        continue
+                    outcome = deliver(task, result)
+                    report.outcomes[task.key] = outcome
+                    if on_result is not None:
+                        on_result(by_key[task.key], outcome)
+                tasks = lost
+                if not tasks:
+                    break
+        except KeyboardInterrupt:
+            pool.abort()
+            raise
+    report.wall_time = time.perf_counter() - started
+    return report
+
+
+class _Delivery:
+    """Stores what a worker returned, by its transport; turns worker exceptions into outcomes."""
+
+    def __init__(self, store, db: str, sweep_id: int, runs: dict[str, PlannedRun], scratch: Path) -> None:
+        self.store, self.sweep_id, self.runs, self.scratch = store, sweep_id, runs, scratch
+        self.main = sqlite_path(db)
+
+    def __call__(self, task: RunTask, result: Any) -> RunOutcome:
+        if isinstance(result, (StoreError, ConfigError)):
+            raise result  # the database or configuration is unusable: every other run would fail too
+        if isinstance(result, BaseException):
+            return RunOutcome(task.key, "failed", None, 0.0, 0, 0, error=f"{type(result).__name__}: {result}")
+        config = self.runs[task.key].config
+        if result.part is not None or result.payload is not None:
+            return self._merge(task, result, config)
+        if result.records is not None or (task.transport == "records" and result.status == "failed"):
+            run_id = self.store.begin_run(config, sweep_id=self.sweep_id, run_key=task.key)
+            for record in result.records or ():
+                self.store.add_iteration(run_id, record)
+            self.store.finish_run(run_id, result.summary, result.status, result.wall_time)
+            return _with_run(result, run_id)
+        return result
+
+    def _merge(self, task: RunTask, result: RunOutcome, config) -> RunOutcome:
+        part = Path(result.part) if result.part is not None else self.scratch / f"received-{task.key}.db"
+        if result.payload is not None:
+            part.write_bytes(result.payload)
+        try:
+            run_id = self.store.begin_run(config, sweep_id=self.sweep_id, run_key=task.key)
+            merge_run(self.main, part, run_id)
+        finally:
+            for suffix in ("", "-wal", "-shm"):
+                Path(f"{part}{suffix}").unlink(missing_ok=True)
+        return _with_run(result, run_id)
+
+
+def _with_run(outcome: RunOutcome, run_id: int) -> RunOutcome:
+    from dataclasses import replace
+
+    return replace(outcome, run_id=run_id, part=None, payload=None, records=None)
+
+
+SUMMARY_COLUMNS = ("run_key", "status", "converged", "iterations", "convergence_iteration", "learned_steps",
+                   "best_steps", "wall_time")
+
+
+def collect(db: str, the_plan: Plan) -> dict[str, dict[str, Any]]:
+    """The stored summary of every run of the plan, by run key, whichever sweep first stored it.
+
+    Read with plain SQL on the documented ``runs`` table, by key rather than by sweep: a run reused
+    from an earlier, different grid belongs to that sweep's row but is just as much this sweep's result.
+    """
+    from sqlalchemy import bindparam, text
+
+    from truss_des.db.engine import make_engine
+
+    keys = [run.key for run in the_plan.runs]
+    query = text(f"SELECT {', '.join(SUMMARY_COLUMNS)} FROM runs WHERE run_key IN :keys").bindparams(
+        bindparam("keys", expanding=True))
+    engine = make_engine(_url(db))
+    rows: dict[str, dict[str, Any]] = {}
+    try:
+        with engine.connect() as connection:
+            for start in range(0, len(keys), 500):
+                for row in connection.execute(query, {"keys": keys[start:start + 500]}).mappings():
+                    rows[row["run_key"]] = dict(row)
+    finally:
+        engine.dispose()
+    return rows
+
+
+def _mean(values: list[float]) -> str:
+    return f"{sum(values) / len(values):.1f}" if values else "—"
+
+
+def summary_rows(the_plan: Plan, rows: dict[str, dict[str, Any]]) -> list[tuple[Any, ...]]:
+    """One row per grid point: its values, runs stored complete, converged, and the paper's two measures.
+
+    Means of iterations to converge and of learned steps are over the converged runs only (the paper
+    marks a case that does not converge instead of averaging it in).
+    """
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for run in the_plan.runs:
+        groups.setdefault(tuple(run.point.values()), []).append(rows.get(run.key, {}))
+    table = []
+    for point, members in groups.items():
+        complete = [m for m in members if m.get("status") == "complete"]
+        converged = [m for m in complete if m.get("converged")]
+        table.append((*point, f"{len(complete)}/{len(members)}", f"{len(converged)}/{len(complete)}",
+                      _mean([m["convergence_iteration"] for m in converged]),
+                      _mean([m["learned_steps"] for m in converged]),
+                      _mean([m["best_steps"] for m in complete if m.get("best_steps") is not None])))
+    return table

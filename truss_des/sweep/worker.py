@@ -1,0 +1,219 @@
+"""What a worker does with one run: compute it, and either store it or hand it back to the sweep.
+
+How a finished run reaches the database depends on the database (the *transport*):
+
+* ``direct`` — the worker opens the store itself and writes the run as it goes (PostgreSQL, where
+  many writers are normal; and the in-process executor, where the worker *is* the sweep process).
+* ``file`` — SQLite has one writer, the sweep process. The worker writes its run into a private,
+  temporary SQLite file with the normal store, and returns the file's path; the sweep process copies
+  the rows into the main database in one transaction (:mod:`truss_des.sweep.merge`). The expensive
+  part — turning a run into rows — happens in parallel in the workers; the parent's copy is a
+  C-level ``INSERT ... SELECT``. Chosen over pickling the records back by measurement:
+  ``benchmarks/bench_sweep.py --transports`` and docs/sweep.md give the figures.
+* ``bytes`` — the same, for workers on other machines (Dask): the worker returns the file's content.
+* ``records`` — the worker returns the :class:`IterationRecord` objects and the parent stores them.
+  Kept for the measurement and as the simplest correct fallback.
+
+A run that raises is not fatal to the sweep: its outcome says ``failed`` with the traceback (the
+run's partial trace is stored as ``failed``, so the next sweep redoes it). An interruption is not
+swallowed.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import signal
+import socket
+import sys
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+from truss_des.config import Config
+from truss_des.errors import EXIT_INTERRUPTED
+from truss_des.runner import execute
+from truss_des.sim.records import IterationRecord, RunSummary
+
+TRANSPORTS = ("direct", "file", "bytes", "records")
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """Everything a worker needs for one run; small and picklable."""
+
+    key: str
+    config: Config
+    sweep_id: int | None
+    transport: str
+    db: str | None = None  # for 'direct': the URL the worker writes to
+    scratch: str | None = None  # for 'file': the sweep's scratch directory (same machine)
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What came back from a worker. Exactly one of run_id / part / payload / records is set on success."""
+
+    key: str
+    status: str  # 'complete', 'failed', or 'stored' (found complete in the database on a retry)
+    summary: RunSummary | None
+    wall_time: float
+    fired_rules: int
+    iterations: int
+    run_id: int | None = None
+    part: str | None = None
+    payload: bytes | None = None
+    records: tuple[IterationRecord, ...] | None = None
+    error: str | None = None
+    worker: str = ""
+
+
+class _Collector:
+    """A sink that keeps the records in memory (the 'records' transport)."""
+
+    def __init__(self) -> None:
+        self.records: list[IterationRecord] = []
+
+    def begin_run(self, config, *, sweep_id=None, run_key=None) -> int:  # noqa: ARG002 - sink protocol
+        return 0
+
+    def add_iteration(self, run_id: int, record: IterationRecord) -> None:  # noqa: ARG002
+        self.records.append(record)
+
+    def finish_run(self, run_id, summary, status, wall_time) -> None:  # noqa: ARG002
+        pass
+
+
+_state = {"in_task": False, "template": None}
+
+
+def _on_sigterm(signum, frame):  # noqa: ARG001 - signal handler signature
+    """Inside a run: unwind through ``execute`` so the run is marked interrupted; otherwise just go."""
+    if _state["in_task"]:
+        raise KeyboardInterrupt
+    os._exit(EXIT_INTERRUPTED)
+
+
+def init_worker() -> None:
+    """Process-pool initializer: the sweep process alone decides when to stop.
+
+    Ctrl-C reaches the whole process group; workers ignore it and wait for the sweep process to
+    send SIGTERM, so a run is either finished or marked interrupted, never abandoned half-way by a
+    race. On Linux a worker also gets SIGTERM when the sweep process dies (even by ``kill -9``), so
+    no orphan keeps computing a run nobody will collect.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except OSError:  # pragma: no cover - no libc: orphans then stop when they next talk to the pool
+            pass
+
+
+def _template() -> Path:
+    """An empty database at the current schema, made once per worker process and copied per run.
+
+    Creating a schema runs the migrations (tens to hundreds of ms); copying a file takes microseconds.
+    """
+    if _state["template"] is None:
+        from truss_des.db.store import open_store
+
+        folder = tempfile.mkdtemp(prefix="truss-des-worker-")
+        atexit.register(shutil.rmtree, folder, True)
+        path = Path(folder) / "template.db"
+        with open_store(str(path)):
+            pass
+        _state["template"] = path
+    return _state["template"]
+
+
+def _new_part(folder: Path, key: str) -> Path:
+    part = folder / f"run-{key}-{os.getpid()}-{time.monotonic_ns()}.db"
+    shutil.copyfile(_template(), part)
+    return part
+
+
+def _worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def compute(task: RunTask, store=None) -> RunOutcome:
+    """Run ``task`` and deliver it by its transport; ``store`` is the open store for in-process runs."""
+    _state["in_task"] = True
+    try:
+        return _compute(task, store)
+    except KeyboardInterrupt:
+        if store is None and signal.getsignal(signal.SIGTERM) is _on_sigterm:
+            os._exit(EXIT_INTERRUPTED)  # a pool worker told to stop: the run is marked, leave now
+        raise
+    finally:
+        _state["in_task"] = False
+
+
+def _compute(task: RunTask, store) -> RunOutcome:
+    if task.transport == "direct":
+        if store is not None:
+            return _run(task, store)
+        from truss_des.db.store import open_store
+
+        with open_store(task.db) as own:
+            if own.completed_run_keys([task.key]):
+                # a retry of a run whose worker stored it and then died before reporting back:
+                # it is in the database already, exactly once; say so instead of failing on the key
+                return RunOutcome(task.key, "stored", None, 0.0, 0, 0, worker=_worker_name())
+            return _run(task, own)
+    if task.transport == "records":
+        collector = _Collector()
+        outcome = _run(task, collector)
+        return _replace(outcome, run_id=None, records=tuple(collector.records))
+    if task.transport == "file":
+        return _run_into_file(task, Path(task.scratch), keep=True)
+    if task.transport == "bytes":
+        folder = Path(tempfile.mkdtemp(prefix="truss-des-part-"))
+        try:
+            return _run_into_file(task, folder, keep=False)
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+    raise ValueError(f"unknown transport {task.transport!r}; known: {', '.join(TRANSPORTS)}")
+
+
+def _run_into_file(task: RunTask, folder: Path, keep: bool) -> RunOutcome:
+    from truss_des.db.store import open_store
+
+    part = _new_part(folder, task.key)
+    try:
+        with open_store(str(part)) as own:  # the main database's sweep row is not in this file
+            outcome = _run(task, own, sweep_id=None)
+    except BaseException:
+        part.unlink(missing_ok=True)
+        raise
+    if keep:
+        return _replace(outcome, run_id=None, part=str(part))
+    data = part.read_bytes()
+    part.unlink(missing_ok=True)
+    return _replace(outcome, run_id=None, payload=data)
+
+
+def _replace(outcome: RunOutcome, **changes) -> RunOutcome:
+    from dataclasses import replace
+
+    return replace(outcome, **changes)
+
+
+def _run(task: RunTask, sink, sweep_id: int | None | str = "task") -> RunOutcome:
+    """``execute`` with failure as a value: a crashing run is recorded, not fatal to the sweep."""
+    started = time.perf_counter()
+    sweep = task.sweep_id if sweep_id == "task" else sweep_id
+    try:
+        result = execute(task.config, sink, sweep_id=sweep, run_key=task.key)
+    except Exception:  # noqa: BLE001 - any model error becomes this run's 'failed' outcome
+        return RunOutcome(task.key, "failed", None, time.perf_counter() - started, 0, 0,
+                          error=traceback.format_exc(limit=8), worker=_worker_name())
+    return RunOutcome(task.key, "complete", result.summary, result.wall_time, result.fired_rules,
+                      result.summary.iterations, run_id=result.run_id, worker=_worker_name())
