@@ -21,7 +21,6 @@ from __future__ import annotations
 import simpy
 
 from truss_des.sim.agent import Agent
-from truss_des.sim.rules import state_index
 from truss_des.sim.world import World
 
 BUILD, CONNECT, RETURN = 1, 2, 3
@@ -72,7 +71,18 @@ class Hosv:
         return int(self.world.vertex_connected[self.target])
 
     def sense(self) -> int:
-        return state_index(self.previous_action, self.location, int(self.world.stock > 0), self.connected())
+        """The state index of (previous action, location, beams remain, connected); inlined for speed."""
+        world = self.world
+        if self.position == 0:
+            location, connected = JEM, 0
+        elif self.at_target:
+            if self.task == BUILD:
+                location, connected = CONSTRUCTION, world.beam_fixed[self.target]
+            else:
+                location, connected = CONNECTING, world.vertex_connected[self.target]
+        else:
+            location, connected = SPACE, 0
+        return ((self.previous_action * 4 + location) * 2 + (world.stock > 0)) * 2 + connected
 
     # --- effector: what an action changes in the world -----------------------------------------
 
@@ -203,18 +213,18 @@ class Hosv:
     def _travelling(self, action: int, performed: bool) -> bool:
         return performed and action != 0 and self.task is not None and not self.at_target
 
-    def _expired(self, since: int | None) -> bool:
-        return since is not None and self.env.now - since >= self.period
-
     def life(self):
         """Every-step mode: one fired rule and one action per step."""
-        env, world = self.env, self.world
-        while not world.end.triggered:
-            if self._expired(self.wait_since) or self._expired(self.blocked_since):
+        env, world, period = self.env, self.world, self.period
+        end = world.end
+        while not end.triggered:
+            now = env.now
+            wait, blocked = self.wait_since, self.blocked_since
+            if (wait is not None and now - wait >= period) or (blocked is not None and now - blocked >= period):
                 world.declare_deadlock(self)
                 return
             action, performed = self._fire()
-            if self._travelling(action, performed):
+            if performed and action and self.task is not None and not self.at_target:
                 yield from self._move_one_cell(1)
             else:
                 self.blocked_since = self.blocked_bay = None
