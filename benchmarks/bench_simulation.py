@@ -1,0 +1,167 @@
+"""Simulation throughput against a bare SimPy loop with the same number of events (issue 2).
+
+For each team size it runs one learning run (paper rule set, every_step firing, 13 beams, the
+given method and seed) and reports iterations/s, fired rules/s and SimPy events per fired rule,
+then times, in the same process, a bare SimPy loop — N processes each yielding ``env.timeout(1)``
+in a loop — that processes the same number of events. The ratio of the model's wall time to the
+bare loop's is the figure of merit; the target is at most 2x.
+
+The event count comes from a run with ``count_events=True``; the model's wall time is the best of
+``--repeat`` runs without counting (the trajectory is identical: a run is a function of its
+configuration). The model's time is split into the SimPy iteration (``simulate``) and the rest
+(reinforcement and building the typed records).
+
+    python benchmarks/bench_simulation.py [--iterations 300] [--method e] [--seed 0] [--profile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import math
+import pstats
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import simpy
+
+from truss_des.config import Config, build_config
+from truss_des.sim import learner
+from truss_des.sim.learner import LearningRun
+
+TARGET_RATIO = 2.0
+
+
+@dataclass
+class ModelFigures:
+    iterations: int
+    fired: int
+    events: int
+    wall: float
+    simulate: float
+
+
+class _CountingEnvironment(simpy.Environment):
+    def __init__(self) -> None:
+        super().__init__()
+        self.processed = 0
+
+    def step(self) -> None:
+        self.processed += 1
+        super().step()
+
+
+def configuration(hosv: int, iterations: int, method: str, seed: int) -> Config:
+    # window > budget: the run never stops early, so every repeat does the same work
+    return build_config({"hosv": hosv, "seed": seed, "learning": {"method": method},
+                         "convergence": {"max_iterations": iterations, "window": iterations + 1}})
+
+
+def count_model_events(config: Config) -> tuple[int, int, int]:
+    """(iterations, fired rules, SimPy events) of the run, counted by the model's own counter."""
+    iterations = fired = events = 0
+    for record in LearningRun(config, count_events=True):
+        iterations += 1
+        fired += record.fired_count
+        events += record.simpy_events
+    return iterations, fired, events
+
+
+def time_model(config: Config) -> tuple[float, float]:
+    """Wall time of the whole run and the part spent inside ``simulate`` (the SimPy iterations)."""
+    original = learner.simulate
+    spent = 0.0
+
+    def timed(*args, **kwargs):
+        nonlocal spent
+        start = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            spent += time.perf_counter() - start
+
+    learner.simulate = timed  # wraps, does not change, the model: LearningRun.step calls it by name
+    try:
+        start = time.perf_counter()
+        for _ in LearningRun(config):
+            pass
+        return time.perf_counter() - start, spent
+    finally:
+        learner.simulate = original
+
+
+def bare_simpy(processes: int, events: int, counting: bool = False) -> tuple[float, int]:
+    """Time ``processes`` SimPy processes looping over ``env.timeout(1)`` until ``events`` are processed.
+
+    Each process contributes its start event, its timeouts and its own termination event.
+    """
+    per_process = max(1, math.ceil(events / processes) - 2)
+    env = _CountingEnvironment() if counting else simpy.Environment()
+
+    def loop(env: simpy.Environment, count: int):
+        for _ in range(count):
+            yield env.timeout(1)
+
+    for _ in range(processes):
+        env.process(loop(env, per_process))
+    start = time.perf_counter()
+    env.run()
+    return time.perf_counter() - start, getattr(env, "processed", processes * (per_process + 2))
+
+
+def best_of(repeat: int, measure: Callable[[], tuple]) -> tuple:
+    return min((measure() for _ in range(repeat)), key=lambda result: result[0])
+
+
+def measure(hosv: int, args: argparse.Namespace) -> None:
+    config = configuration(hosv, args.iterations, args.method, args.seed)
+    iterations, fired, events = count_model_events(config)
+    wall, simulate = best_of(args.repeat, lambda: time_model(config))
+    _, bare_events = bare_simpy(hosv, events, counting=True)
+    bare, _ = best_of(args.repeat, lambda: bare_simpy(hosv, events))
+    ratio = wall / bare
+    sim_ratio = simulate / bare
+    print(f"\n{hosv} HOSVs, method ({args.method}), seed {args.seed}: {iterations} iterations, "
+          f"{fired} fired rules, {events} SimPy events")
+    print(f"  iterations/s                 {iterations / wall:12,.0f}")
+    print(f"  fired rules/s                {fired / wall:12,.0f}")
+    print(f"  SimPy events per fired rule  {events / fired:12.3f}")
+    print(f"  model wall time              {wall:12.3f} s   (simulate {simulate:.3f} s, "
+          f"reinforce + records {wall - simulate:.3f} s)")
+    print(f"  bare SimPy: {bare_events} events in {bare:.3f} s = {bare_events / bare:,.0f} events/s")
+    print(f"  model / bare SimPy           {ratio:12.2f}x  (simulate only: {sim_ratio:.2f}x)  "
+          f"target <= {TARGET_RATIO:g}x: {'met' if ratio <= TARGET_RATIO else 'NOT met'}")
+    if args.profile:
+        profile(config, args.top)
+
+
+def profile(config: Config, top: int) -> None:
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for _ in LearningRun(config):
+        pass
+    profiler.disable()
+    out = io.StringIO()
+    pstats.Stats(profiler, stream=out).sort_stats("tottime").print_stats(top)
+    print("\n  cProfile, sorted by own time:\n" + "\n".join("    " + line for line in out.getvalue().splitlines()
+                                                        if line.strip()))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--iterations", type=int, default=300, help="iterations per run (default 300)")
+    parser.add_argument("--method", default="e", choices="abcde", help="deadlock method (default e)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--hosv", type=int, nargs="+", default=[5, 10], help="team sizes (default 5 10)")
+    parser.add_argument("--repeat", type=int, default=3, help="timed repeats, best kept (default 3)")
+    parser.add_argument("--profile", action="store_true", help="also profile each run with cProfile")
+    parser.add_argument("--top", type=int, default=20, help="functions to show when profiling")
+    args = parser.parse_args()
+    for hosv in args.hosv:
+        measure(hosv, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,73 @@
+"""Shared fixtures: scripted rule sets that make the roulette deterministic, and one-iteration runs.
+
+A scripted rule set has exactly one rule for every local state its HOSV can reach, so roulette
+selection has a single candidate and always picks it (under ``zero_strength = "uniform"`` even at
+strength 0). Giving each HOSV a role through ``rule_sets={index: RuleSet}`` scripts a whole team.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+from truss_des.config import Config, build_config
+from truss_des.sim.learner import Episode, make_agents, simulate
+from truss_des.sim.rules import RuleSet, rule_set_from_mapping
+from truss_des.sim.truss import Truss
+
+# condition "previous-action location beams-remain connected" -> action
+# actions: 0 stay, 1 bring a beam to a construction location, 2 go to a connecting location, 3 back to the JEM
+ROLES: dict[str, list[tuple[str, int]]] = {
+    # bring a beam, hold it until it is connected, go back for another; stay at the JEM when none are left
+    "builder": [("# 0 1 #", 1), ("1 3 # #", 1), ("# 1 # 0", 0), ("# 1 # 1", 3), ("3 3 # #", 3), ("# 0 0 #", 0)],
+    # go to the leftmost free connecting location, wait for its beams, then go on to the next one
+    "connector": [("# 0 1 #", 2), ("# 0 0 #", 2), ("2 3 # #", 2), ("# 2 # 0", 0), ("# 2 # 1", 2)],
+    # like builder and connector, but stay where they are once their beam or vertex is connected
+    "idle_builder": [("# 0 1 #", 1), ("1 3 # #", 1), ("# 1 # 0", 0), ("# 1 # 1", 0)],
+    "idle_connector": [("# 0 1 #", 2), ("2 3 # #", 2), ("# 2 # 0", 0), ("# 2 # 1", 0)],
+    # never leave the JEM
+    "homebody": [("# 0 # #", 0)],
+}
+
+
+def make_rule_set(name: str, rules: list[tuple[str, int]], strengths: list[float] | None = None) -> RuleSet:
+    """A validated rule set from (condition, action) pairs, optionally with explicit strengths."""
+    entries: list[dict[str, Any]] = [{"condition": c, "action": a} for c, a in rules]
+    for entry, strength in zip(entries, strengths or []):
+        entry["strength"] = strength
+    return rule_set_from_mapping({"name": name, "rules": entries}, name)
+
+
+@pytest.fixture
+def rule_set() -> Callable[..., RuleSet]:
+    """``rule_set(name, [(condition, action), ...], strengths=None)`` -> a validated RuleSet."""
+    return make_rule_set
+
+
+@pytest.fixture
+def roles() -> dict[str, RuleSet]:
+    """The scripted roles of ``ROLES`` as rule sets, by name."""
+    return {name: make_rule_set(name, rules) for name, rules in ROLES.items()}
+
+
+@pytest.fixture
+def team(roles: dict[str, RuleSet]) -> Callable[..., dict[int, RuleSet]]:
+    """``team("builder", "builder", "connector")`` -> {0: builder, 1: builder, 2: connector}."""
+
+    def build(*names: str) -> dict[int, RuleSet]:
+        return {index: roles[name] for index, name in enumerate(names)}
+
+    return build
+
+
+@pytest.fixture
+def run_once() -> Callable[[dict[str, Any], dict[int, RuleSet]], Episode]:
+    """Validate a configuration mapping and simulate one iteration with the given per-HOSV rule sets."""
+
+    def run(data: dict[str, Any], rule_sets: dict[int, RuleSet]) -> Episode:
+        config: Config = build_config(data)
+        return simulate(config, Truss(config.truss.triangles), make_agents(config, rule_sets))
+
+    return run
