@@ -110,11 +110,9 @@ def enable_wal(connection) -> None:
         return
     if connection.in_transaction():
         connection.commit()
-    mode = connection.exec_driver_sql("PRAGMA journal_mode").scalar()
-    if str(mode).lower() != "wal":
-        connection.exec_driver_sql("PRAGMA journal_mode = WAL")
-    if connection.in_transaction():
-        connection.commit()
+    raw = connection.connection.driver_connection  # autocommit: the pragma cannot run in a transaction
+    if str(raw.execute("PRAGMA journal_mode").fetchone()[0]).lower() != "wal":
+        raw.execute("PRAGMA journal_mode = WAL")
 
 
 def _sqlite_on_begin(connection) -> None:

@@ -291,11 +291,11 @@ def open_store(target: str | Path | URL, *, batch_rows: int = 50_000, batch_seco
     engine, connection, url = connect(target)
     try:
         connection.info["deferred"] = False
-        with connection.begin():  # takes the write lock: a read-only database fails here, not mid-run
-            pass
         migrate.ensure_current(connection, shown(url))
         if connection.in_transaction():
             connection.commit()
+        with connection.begin():  # a write that changes nothing: a read-only database fails here, not mid-run
+            connection.execute(delete(Sweep).where(Sweep.id == -1))
         enable_wal(connection)
     except StoreError:
         connection.close()
