@@ -34,6 +34,16 @@ class ConfigError(ValueError):
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, validate_default=True)
 
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bool_for_numbers(cls, value: Any, info: Any) -> Any:
+        """``true`` is not a number: pydantic's lax mode would read it as 1, a TOML typo would go unnoticed."""
+        if isinstance(value, bool):
+            annotation = cls.model_fields[info.field_name].annotation
+            if annotation in (int, float, Optional[int], Optional[float]):
+                raise ValueError("must be a number, not a boolean")
+        return value
+
 
 class TrussConfig(_Section):
     """Truss geometry (SPEC open choice 1)."""
@@ -164,12 +174,6 @@ class Config(_Section):
     iteration: IterationConfig = IterationConfig()
     convergence: ConvergenceConfig = ConvergenceConfig()
 
-    @field_validator("hosv", "seed", mode="before")
-    @classmethod
-    def _no_bool_or_float(cls, value: Any) -> Any:
-        if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
-            raise ValueError("must be a whole number")
-        return value
 
     @property
     def method(self) -> str:
