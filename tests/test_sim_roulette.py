@@ -35,6 +35,10 @@ def counts(chooser: Agent, state: int = AT_JEM, draws: int = DRAWS) -> dict[int 
     return result
 
 
+def counts_list(chooser: Agent, draws: int = 500) -> list[int | None]:
+    return [chooser.choose(AT_JEM) for _ in range(draws)]
+
+
 def assert_binomial(observed: int, n: int, p: float) -> None:
     sd = math.sqrt(n * p * (1 - p))
     assert abs(observed - n * p) <= 4 * sd, f"{observed} draws, expected {n * p:.0f} +- {4 * sd:.0f}"
@@ -120,7 +124,3 @@ def test_global_random_state_does_not_affect_selection():
     random.seed(2)
     second = counts_list(agent([0.3, 0.3, 0.4], seed=11))
     assert first == second
-
-
-def counts_list(chooser: Agent, draws: int = 500) -> list[int | None]:
-    return [chooser.choose(AT_JEM) for _ in range(draws)]
