@@ -110,12 +110,10 @@ def test_wrong_types_name_the_field(data, field):
     ids=lambda data: ".".join([*data, *next(iter(data.values()))]),
 )
 def test_booleans_are_not_accepted_as_numbers(data):
-    """`true`/`false` for a numeric field is a type error, as it already is for hosv and seed.
+    """`true`/`false` for a numeric field is a type error, not silently 1 or 0.
 
-    Fails today for every field but hosv and seed: pydantic's lax mode turns True into 1 and False
-    into 0 (one triangle, a deadlock period of 1 step, R = 1.0, initial strength 0) without a word,
-    because the whole-number validator in config.py is attached to hosv and seed only. Every value
-    here is in range once coerced, so only a type check can reject it.
+    Every value here is in range once coerced (one triangle, a deadlock period of 1 step, R = 1.0,
+    initial strength 0), so only a type check can reject it.
     """
     section, values = next(iter(data.items()))
     field = f"{section}.{next(iter(values))}"
