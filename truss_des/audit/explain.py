@@ -1,0 +1,352 @@
+"""Explaining a deadlock from the stored history: verdict, wait-for graph, timeline, fired rules.
+
+Users audit an iteration to learn *why* the team got stuck, in the paper's terms (Fig. 7) — not to
+re-run it. Everything here is read from one run's rows (:mod:`truss_des.audit.load`) and derived:
+
+* the verdict: the stored kind, the audit's own sentence of evidence built from the waits, and a
+  consistency check that re-classifies the stored waits with the simulation's classifier;
+* the wait-for graph at detection: an edge from each waiting HOSV to every HOSV that holds what
+  it waits for (the stored ``blocked_by``), with elementary cycles found and marked — and, just as
+  telling in kinds (a) and (b), waits that point at nobody;
+* a timeline per HOSV: consecutive firings with the same action, location and motion merge into
+  one span, so a 30-step wait is one line;
+* the fired rules in order with the update each received, and what the update does to the next
+  iteration's roulette: for every state the HOSV was in, the probability of each matching rule
+  with the strengths this iteration ran with and with those the next one starts from.
+
+Strength bookkeeping: updates are applied at the end of the iteration, so every firing of a rule
+in the iteration saw the same strength — the ``strength_before`` of its first firing — and the
+next iteration starts from the ``strength_after`` of its last. Rules that did not fire keep the
+strength of their latest earlier firing, else their initial strength.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import URL
+
+from truss_des.audit import load
+from truss_des.audit.graph import cycle_edges, find_cycles
+from truss_des.audit.model import (
+    KIND_TITLES,
+    Audit,
+    AuditError,
+    Candidate,
+    Choice,
+    DeadlockList,
+    DeadlockSummary,
+    Firing,
+    IterationInfo,
+    Span,
+    Verdict,
+    WaitEdge,
+    WaitGraph,
+    WaitNode,
+)
+from truss_des.sim.deadlock import classify
+from truss_des.sim.records import HosvWait
+from truss_des.sim.rules import parse_condition
+
+KINDS = ("a", "b", "c", "other")
+TRAVEL_ACTIONS = (1, 2, 3)
+
+
+# -- the library entry points ---------------------------------------------------------------------
+
+def audit_iteration(target: str | Path | URL, run_id: int, iteration: int) -> Audit:
+    """Explain why iteration ``iteration`` of run ``run_id`` deadlocked.
+
+    Raises :class:`AuditError` when the run or iteration is not stored or the iteration did not
+    deadlock (the message gives its outcome), and StoreError when the database cannot be read.
+    """
+    started = time.perf_counter()
+    with load.reading(target) as conn:
+        run = load.run_info(conn, run_id)
+        row = load.iteration_row(conn, run, iteration)
+        head = load.deadlock_row(conn, run_id, iteration)
+        if row.outcome != "deadlock" or head is None:
+            raise AuditError(_not_a_deadlock(conn, run, row))
+        waits = load.wait_rows(conn, run_id, iteration)
+        fired = load.fired_rows(conn, run_id, iteration)
+        rules = load.rule_rows(conn, run_id)
+        unfired = _unfired_candidates(fired, rules)
+        earlier = load.strengths_before(conn, run_id, iteration, unfired)
+    queried = time.perf_counter() - started
+    return build_audit(run, row, head, waits, fired, rules, earlier, queried)
+
+
+def audit_last(target: str | Path | URL, run_id: int, kind: str | None = None) -> Audit:
+    """Audit the run's last deadlock (of ``kind``, when given)."""
+    _check_kind(kind)
+    with load.reading(target) as conn:
+        run = load.run_info(conn, run_id)
+        found = load.deadlocked_iterations(conn, run_id, kind)
+    if not found:
+        what = f"no deadlock of kind {kind}" if kind else "no deadlock"
+        raise AuditError(f"run {run_id} has {what} among its {run.iterations} stored iterations")
+    return audit_iteration(target, run_id, found[-1])
+
+
+def list_deadlocks(target: str | Path | URL, run_id: int, kind: str | None = None) -> DeadlockList:
+    """The run's deadlocks (iteration, time, kind, HOSVs involved) and the distribution of kinds."""
+    _check_kind(kind)
+    with load.reading(target) as conn:
+        run = load.run_info(conn, run_id)
+        counts = load.outcome_counts(conn, run_id)
+        heads, waits = load.deadlock_list_rows(conn, run_id, kind)
+    involved: dict[int, list[int]] = defaultdict(list)
+    for number, hosv in waits:
+        involved[number].append(hosv)
+    rows = tuple(DeadlockSummary(iteration=h.iteration, time=h.time, kind=h.kind, detected_by=h.detected_by,
+                                 involved=tuple(involved.get(h.iteration, ())), reason=h.reason) for h in heads)
+    return DeadlockList(run=run, kind_filter=kind, deadlocks=rows, distribution=counts.by_kind,
+                        outcomes=counts.by_outcome)
+
+
+def _check_kind(kind: str | None) -> None:
+    if kind is not None and kind not in KINDS:
+        raise AuditError(f"unknown deadlock kind {kind!r}; allowed: {', '.join(KINDS)}")
+
+
+def _not_a_deadlock(conn: Any, run: Any, row: Any) -> str:
+    deadlocked = load.deadlocked_iterations(conn, run.id)
+    shown = ", ".join(map(str, deadlocked[:10])) + (", …" if len(deadlocked) > 10 else "")
+    elsewhere = (f"its deadlocked iterations are {shown} (list them with `truss-des audit --run {run.id}`)"
+                 if deadlocked else "no iteration of this run deadlocked")
+    return (f"iteration {row.number} of run {run.id} did not deadlock: it ended {row.outcome.replace('_', ' ')} "
+            f"after {row.steps} steps; {elsewhere}")
+
+
+# -- building the audit from rows -----------------------------------------------------------------
+
+def build_audit(run: Any, row: Any, head: Any, waits: Sequence[Any], fired: Sequence[Any], rules: Sequence[Any],
+                earlier: dict[tuple[int, int], float], query_seconds: float = 0.0) -> Audit:
+    """The audit of one deadlocked iteration from its rows (pure: no database access)."""
+    graph = wait_graph(waits, head.time)
+    notes = []
+    firings, choices = strength_effects(fired, rules, earlier, run.zero_strength)
+    if not rules:
+        notes.append(f"run {run.id} has no stored rule table (status {run.status}); "
+                     "choice probabilities cannot be computed")
+    return Audit(
+        run=run,
+        iteration=IterationInfo(number=row.number, outcome=row.outcome, steps=row.steps, fired_count=row.fired_count,
+                                beams_placed=row.beams_placed, vertices_connected=row.vertices_connected),
+        verdict=verdict(head, waits),
+        graph=graph,
+        timeline=timeline(fired, waits, head.time, run.hosv),
+        firings=firings,
+        choices=choices,
+        notes=tuple(notes),
+        query_seconds=query_seconds,
+    )
+
+
+def _as_wait(w: Any) -> HosvWait:
+    return HosvWait(hosv=w.hosv, position=w.position, location=w.location, place=w.place, holding=w.holding,
+                    task=w.task, waiting_for=w.waiting_for, target=w.target, since=w.since,
+                    blocked_by=parse_blocked_by(w.blocked_by))
+
+
+def parse_blocked_by(text: str | None) -> tuple[int, ...]:
+    """``deadlock_waits.blocked_by`` is a comma-separated list of HOSV ids, NULL when empty."""
+    return tuple(int(part) for part in (text or "").split(",") if part.strip())
+
+
+def hosv_ids(ids: Sequence[int]) -> str:
+    ids = sorted(ids)
+    if not ids:
+        return "no HOSV"
+    if len(ids) > 2 and ids == list(range(ids[0], ids[-1] + 1)):
+        return f"HOSVs {ids[0]}–{ids[-1]}"
+    return ("HOSV " if len(ids) == 1 else "HOSVs ") + ", ".join(map(str, ids))
+
+
+def verdict(head: Any, waits: Sequence[Any]) -> Verdict:
+    recomputed, _ = classify([_as_wait(w) for w in waits])
+    return Verdict(kind=head.kind, title=KIND_TITLES.get(head.kind, head.kind), reason=reason(head.kind, waits),
+                   recorded_reason=head.reason, time=head.time, detected_by=head.detected_by,
+                   consistent=recomputed.value == head.kind)
+
+
+def reason(kind: str, waits: Sequence[Any]) -> str:
+    """One sentence with the evidence, in the terms of Fig. 7."""
+    everyone = [w.hosv for w in waits]
+    unserved = sorted({w.target for w in waits if w.waiting_for in ("connection", "beams")
+                       and not parse_blocked_by(w.blocked_by) and w.target})
+    nobody = f"; nobody is coming for {', '.join(unserved)}" if unserved else ""
+    if kind == "a":
+        beams = ", ".join(f"{w.holding}" for w in waits if w.holding is not None and w.holding >= 0)
+        places = sorted({w.place for w in waits if w.location == 1})
+        at = f" at {', '.join(places)}" if places else ""
+        return f"{hosv_ids(everyone)} each hold a beam (beams {beams}){at}; none is free to connect{nobody}"
+    if kind == "b":
+        vertices = ", ".join(w.task.split()[-1] for w in waits if w.task)
+        return (f"{hosv_ids(everyone)} all wait at or head to connecting locations (vertices {vertices}) "
+                f"with no beam on board; none brings a beam{nobody}")
+    if kind == "c":
+        blocked = [w for w in waits if w.waiting_for == "passage"]
+        first = blocked[0]
+        occupants = parse_blocked_by(first.blocked_by)
+        doing = "; ".join(_doing(w) for w in waits if w.hosv in occupants)
+        return (f"{hosv_ids([w.hosv for w in blocked])} cannot get through {first.target} since step {first.since}: "
+                f"it is full with {hosv_ids(occupants)} ({doing})")
+    waiting = [w for w in waits if w.waiting_for]
+    parts = [f"HOSV {w.hosv} waits for {w.waiting_for} ({w.target}) since step {w.since}"
+             + (f", held by {hosv_ids(parse_blocked_by(w.blocked_by))}" if w.blocked_by else ", and nobody is coming")
+             for w in waiting]
+    idle = [w.hosv for w in waits if not w.waiting_for]
+    if idle:
+        parts.append(f"{hosv_ids(idle)} {'is' if len(idle) == 1 else 'are'} not waiting "
+                     f"({'; '.join(_doing(w) for w in waits if not w.waiting_for)})")
+    return "; ".join(parts) or "no HOSV is waiting"
+
+
+def _doing(w: Any) -> str:
+    what = w.task or "no task"
+    if w.waiting_for:
+        what += f", waiting for {w.waiting_for}"
+    return f"HOSV {w.hosv}: {what} at {w.place}"
+
+
+def wait_graph(waits: Sequence[Any], at: int) -> WaitGraph:
+    by_id = {w.hosv: w for w in waits}
+    successors = {w.hosv: parse_blocked_by(w.blocked_by) for w in waits}
+    cycles = find_cycles(successors)
+    on_cycle = cycle_edges(cycles)
+    in_cycle = {node for cycle in cycles for node in cycle}
+    nodes = tuple(WaitNode(hosv=w.hosv, place=w.place, position=w.position, location=w.location, holding=w.holding,
+                           task=w.task, waiting_for=w.waiting_for, target=w.target, since=w.since,
+                           waited=None if w.since is None else at - w.since, blocked_by=successors[w.hosv],
+                           in_cycle=w.hosv in in_cycle) for w in waits)
+    edges = []
+    for w in waits:
+        for holder in successors[w.hosv]:
+            other = by_id.get(holder)
+            doing = f"{other.task or 'no task'} at {other.place}" if other is not None else "not in the snapshot"
+            edges.append(WaitEdge(waiter=w.hosv, holder=holder, waiting_for=w.waiting_for or "", target=w.target,
+                                  since=w.since, holder_doing=doing, in_cycle=(w.hosv, holder) in on_cycle))
+    return WaitGraph(nodes=nodes, edges=tuple(edges), cycles=tuple(cycles))
+
+
+# -- the timeline -----------------------------------------------------------------------------------
+
+def _motion(action: int, performed: bool, location: int, connected: int, moved: bool) -> str:
+    if moved:
+        return "travel"
+    if performed and action in TRAVEL_ACTIONS:
+        return "blocked"
+    if location in (1, 2) and not connected:
+        return "wait"
+    return "stay"
+
+
+def timeline(fired: Sequence[Any], waits: Sequence[Any], end: int, hosv_count: int) -> tuple[tuple[Span, ...], ...]:
+    """Per HOSV, its firings merged into spans; a span lasts until the next firing (or the deadlock)."""
+    final = {w.hosv: w.position for w in waits}
+    per_hosv: dict[int, list[Any]] = defaultdict(list)
+    for f in fired:
+        per_hosv[f.hosv].append(f)
+    count = max([hosv_count, *(h + 1 for h in per_hosv), *(h + 1 for h in final)])
+    lanes = []
+    for hosv in range(count):
+        rows = per_hosv.get(hosv, [])
+        spans: list[Span] = []
+        for k, f in enumerate(rows):
+            nxt = rows[k + 1] if k + 1 < len(rows) else None
+            stop = nxt.sim_time if nxt is not None else end
+            after = nxt.position if nxt is not None else final.get(hosv, f.position)
+            motion = _motion(f.action, bool(f.performed), f.location, f.connected, after != f.position)
+            last = spans[-1] if spans else None
+            if last is not None and (last.action, last.location, last.motion) == (f.action, f.location, motion):
+                spans[-1] = Span(hosv, last.start, stop, f.action, f.location, motion, last.from_position, after,
+                                 last.firings + 1, last.first_order, f.order_i)
+            else:
+                spans.append(Span(hosv, f.sim_time, stop, f.action, f.location, motion, f.position, after, 1,
+                                  f.order_i, f.order_i))
+        lanes.append(tuple(spans))
+    return tuple(lanes)
+
+
+# -- strength updates and choice probabilities --------------------------------------------------------
+
+def state_text(f: Any) -> str:
+    return f"{f.previous_action} {f.location} {f.beams_remain} {f.connected}"
+
+
+def roulette(strengths: Sequence[float], zero_strength: str = "uniform") -> list[float]:
+    """Selection probabilities among matching rules (section 2.1); all-zero as ``learning.zero_strength``."""
+    total = sum(strengths)
+    if total > 0:
+        return [s / total for s in strengths]
+    if zero_strength == "uniform" and strengths:
+        return [1.0 / len(strengths)] * len(strengths)
+    return [0.0] * len(strengths)
+
+
+def _rule_table(rules: Sequence[Any]) -> dict[int, list[tuple[Any, tuple]]]:
+    table: dict[int, list[tuple[Any, tuple]]] = defaultdict(list)
+    for r in rules:
+        table[r.hosv].append((r, parse_condition(r.condition, f"rule {r.rule_id}")))
+    return table
+
+
+def _matching(table: dict[int, list[tuple[Any, tuple]]], hosv: int, state: tuple[int, ...]) -> list[Any]:
+    return [r for r, cond in table.get(hosv, ()) if all(c is None or c == s for c, s in zip(cond, state))]
+
+
+def _states(fired: Sequence[Any]) -> dict[tuple[int, str], tuple[int, ...]]:
+    return {(f.hosv, state_text(f)): (f.previous_action, f.location, f.beams_remain, f.connected) for f in fired}
+
+
+def _unfired_candidates(fired: Sequence[Any], rules: Sequence[Any]) -> set[tuple[int, int]]:
+    """(hosv, rule) pairs that match a state fired in the iteration but did not fire themselves."""
+    table = _rule_table(rules)
+    did_fire = {(f.hosv, f.rule_id) for f in fired if f.rule_id is not None}
+    wanted = set()
+    for (hosv, _), state in _states(fired).items():
+        wanted |= {(hosv, r.rule_id) for r in _matching(table, hosv, state)}
+    return wanted - did_fire
+
+
+def strength_effects(fired: Sequence[Any], rules: Sequence[Any], earlier: dict[tuple[int, int], float],
+                     zero_strength: str) -> tuple[tuple[Firing, ...], tuple[Choice, ...]]:
+    """Each firing with its before/after probability, and every visited state's candidates."""
+    table = _rule_table(rules)
+    start: dict[tuple[int, int], float] = {}
+    finish: dict[tuple[int, int], float] = {}
+    times: dict[tuple[int, str, int], int] = defaultdict(int)
+    for f in fired:
+        if f.rule_id is None:
+            continue
+        key = (f.hosv, f.rule_id)
+        start.setdefault(key, f.strength_before)
+        finish[key] = f.strength_after
+        times[(f.hosv, state_text(f), f.rule_id)] += 1
+    choices: dict[tuple[int, str], Choice] = {}
+    for (hosv, text), state in _states(fired).items():
+        matching = _matching(table, hosv, state)
+        if not matching:
+            continue
+        before = [start.get((hosv, r.rule_id), earlier.get((hosv, r.rule_id), r.initial_strength)) for r in matching]
+        after = [finish.get((hosv, r.rule_id), b) for r, b in zip(matching, before)]
+        p_before, p_after = roulette(before, zero_strength), roulette(after, zero_strength)
+        choices[(hosv, text)] = Choice(hosv, text, tuple(
+            Candidate(rule_id=r.rule_id, condition=r.condition, action=r.action, strength_before=b,
+                      strength_after=a, p_before=pb, p_after=pa, fired=times.get((hosv, text, r.rule_id), 0))
+            for r, b, a, pb, pa in zip(matching, before, after, p_before, p_after)))
+    firings = []
+    for f in fired:
+        choice = choices.get((f.hosv, state_text(f)))
+        mine = next((c for c in choice.candidates if c.rule_id == f.rule_id), None) if choice else None
+        firings.append(Firing(
+            hosv=f.hosv, order=f.order_i, time=f.sim_time, state=state_text(f), rule_id=f.rule_id, action=f.action,
+            performed=bool(f.performed), position=f.position, strength_before=f.strength_before, delta=f.delta,
+            strength_after=f.strength_after, p_before=mine.p_before if mine else None,
+            p_after=mine.p_after if mine else None))
+    return tuple(firings), tuple(choices.values())  # by HOSV, then first visit

@@ -1,0 +1,213 @@
+"""Read-only queries the audit needs, on one connection, with SQLAlchemy Core.
+
+An audit must never change the database it explains, so SQLite files are opened through the same
+``mode=ro`` connection :mod:`truss_des.db.query` gives users (a missing file is an error, not a new
+empty database). Every query is keyed by the primary keys of the schema, so an audit reads only
+the one iteration it explains — except one: the strengths an HOSV's *unfired* alternatives had
+when the iteration ran. Those were last written by some earlier iteration. With an index led by
+``(run_id, hosv, rule_id)`` on ``fired_rules`` each is one index seek; without it the audit falls
+back to scanning the run's earlier trace once (correct, but it grows with the run's length). See
+``benchmarks/bench_audit.py`` for both figures.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import URL, Connection, and_, create_engine, func, inspect, select, tuple_
+from sqlalchemy.pool import NullPool
+
+from truss_des.audit.model import AuditError, RunInfo
+from truss_des.db import migrate
+from truss_des.db.engine import DATABASE_ERRORS, check_sqlite_path, is_sqlite, make_engine, resolve_url, shown, translate
+from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
+from truss_des.errors import StoreError
+
+FIRED = FiredRule.__table__
+WAITS = DeadlockWait.__table__
+RULES = RuleStrength.__table__
+ITERATIONS = Iteration.__table__
+DEADLOCKS = Deadlock.__table__
+RUNS = Run.__table__
+
+
+@contextlib.contextmanager
+def reading(target: str | Path | URL) -> Iterator[Connection]:
+    """One read-only connection to ``target``; every database failure becomes a StoreError."""
+    url = resolve_url(target)
+    if is_sqlite(url):
+        from truss_des.db.query import readonly_sqlite
+
+        check_sqlite_path(url, must_exist=True)
+        engine = create_engine("sqlite://", creator=lambda: readonly_sqlite(url)[0], poolclass=NullPool)
+    else:
+        engine = make_engine(url)
+    try:
+        with engine.connect() as connection:
+            _check_schema(connection, url)
+            yield connection
+    except (StoreError, AuditError):
+        raise
+    except DATABASE_ERRORS as exc:
+        raise translate(exc, url, "reading") from None
+    finally:
+        engine.dispose()
+
+
+def _check_schema(connection: Connection, url: URL) -> None:
+    found = migrate.state(connection)
+    if found == "empty":
+        raise StoreError(f"{shown(url)} holds no truss-des runs yet")
+    if found != "head":
+        migrate.ensure_current(connection, shown(url))  # raises with the fix for old/new/foreign
+
+
+def run_info(conn: Connection, run_id: int) -> RunInfo:
+    row = conn.execute(select(RUNS.c.id, RUNS.c.status, RUNS.c.method, RUNS.c.hosv, RUNS.c.seed, RUNS.c.firing,
+                              RUNS.c.deadlock_period, RUNS.c.config).where(RUNS.c.id == run_id)).first()
+    if row is None:
+        low, high, count = conn.execute(select(func.min(RUNS.c.id), func.max(RUNS.c.id), func.count())).one()
+        there = "no runs" if not count else f"{count} run{'s' if count != 1 else ''} (ids {low}–{high})"
+        raise AuditError(f"no run {run_id} in this database; it holds {there}")
+    stored = conn.scalar(select(func.count()).select_from(ITERATIONS).where(ITERATIONS.c.run_id == run_id))
+    config = row.config or {}
+    zero = (config.get("learning") or {}).get("zero_strength", "uniform") if isinstance(config, dict) else "uniform"
+    return RunInfo(id=row.id, status=row.status, method=row.method, hosv=row.hosv, seed=row.seed, firing=row.firing,
+                   deadlock_period=row.deadlock_period, iterations=stored, zero_strength=zero)
+
+
+def iteration_row(conn: Connection, run: RunInfo, number: int) -> Any:
+    row = conn.execute(select(ITERATIONS).where(ITERATIONS.c.run_id == run.id,
+                                                ITERATIONS.c.number == number)).first()
+    if row is None:
+        there = f"iterations 1–{run.iterations}" if run.iterations else "no iterations"
+        raise AuditError(f"run {run.id} has no iteration {number}; it has {there} (status {run.status})")
+    return row
+
+
+def deadlocked_iterations(conn: Connection, run_id: int, kind: str | None = None) -> list[int]:
+    query = select(DEADLOCKS.c.iteration).where(DEADLOCKS.c.run_id == run_id)
+    if kind is not None:
+        query = query.where(DEADLOCKS.c.kind == kind)
+    return list(conn.scalars(query.order_by(DEADLOCKS.c.iteration)))
+
+
+def deadlock_row(conn: Connection, run_id: int, number: int) -> Any:
+    return conn.execute(select(DEADLOCKS).where(DEADLOCKS.c.run_id == run_id,
+                                                DEADLOCKS.c.iteration == number)).first()
+
+
+def wait_rows(conn: Connection, run_id: int, number: int) -> list[Any]:
+    return list(conn.execute(select(WAITS).where(WAITS.c.run_id == run_id, WAITS.c.iteration == number)
+                             .order_by(WAITS.c.hosv)))
+
+
+def fired_rows(conn: Connection, run_id: int, number: int) -> list[Any]:
+    return list(conn.execute(select(FIRED).where(FIRED.c.run_id == run_id, FIRED.c.iteration == number)
+                             .order_by(FIRED.c.hosv, FIRED.c.order_i)))
+
+
+def rule_rows(conn: Connection, run_id: int) -> list[Any]:
+    return list(conn.execute(select(RULES).where(RULES.c.run_id == run_id).order_by(RULES.c.hosv, RULES.c.rule_id)))
+
+
+@dataclass(frozen=True)
+class Outcomes:
+    by_outcome: dict[str, int]
+    by_kind: dict[str, int]
+
+
+def outcome_counts(conn: Connection, run_id: int) -> Outcomes:
+    rows = conn.execute(select(ITERATIONS.c.outcome, ITERATIONS.c.deadlock_kind, func.count())
+                        .where(ITERATIONS.c.run_id == run_id)
+                        .group_by(ITERATIONS.c.outcome, ITERATIONS.c.deadlock_kind))
+    by_outcome: dict[str, int] = {}
+    by_kind: dict[str, int] = {}
+    for outcome, kind, count in rows:
+        by_outcome[outcome] = by_outcome.get(outcome, 0) + count
+        if kind is not None:
+            by_kind[kind] = by_kind.get(kind, 0) + count
+    return Outcomes(by_outcome, dict(sorted(by_kind.items())))
+
+
+def deadlock_list_rows(conn: Connection, run_id: int, kind: str | None) -> tuple[list[Any], list[Any]]:
+    """The run's deadlocks (filtered by kind) and the waiting HOSVs of each."""
+    heads = select(DEADLOCKS).where(DEADLOCKS.c.run_id == run_id)
+    waits = (select(WAITS.c.iteration, WAITS.c.hosv)
+             .where(WAITS.c.run_id == run_id, WAITS.c.waiting_for.is_not(None)))
+    if kind is not None:
+        heads = heads.where(DEADLOCKS.c.kind == kind)
+        waits = waits.join(DEADLOCKS, and_(DEADLOCKS.c.run_id == WAITS.c.run_id,
+                                           DEADLOCKS.c.iteration == WAITS.c.iteration)).where(DEADLOCKS.c.kind == kind)
+    return (list(conn.execute(heads.order_by(DEADLOCKS.c.iteration))),
+            list(conn.execute(waits.order_by(WAITS.c.iteration, WAITS.c.hosv))))
+
+
+# -- strengths of rules that did not fire in the audited iteration ----------------------------------
+
+def has_rule_index(conn: Connection) -> bool:
+    """Whether some index on fired_rules starts with run_id, hosv and rule_id (in any order)."""
+    for index in inspect(conn).get_indexes(FIRED.name):
+        if set(index["column_names"][:3]) == {"run_id", "hosv", "rule_id"}:
+            return True
+    return False
+
+
+def strengths_before(conn: Connection, run_id: int, number: int,
+                     pairs: Iterable[tuple[int, int]]) -> dict[tuple[int, int], float]:
+    """Strength of each (hosv, rule_id) at the start of iteration ``number``.
+
+    That is the ``strength_after`` of the rule's latest firing in an earlier iteration; pairs that
+    never fired before are missing from the result (their strength is the initial one).
+    """
+    wanted = sorted(set(pairs))
+    if not wanted or number <= 1:
+        return {}
+    if has_rule_index(conn):
+        return _by_seeks(conn, run_id, number, wanted)
+    return _by_scan(conn, run_id, number, wanted)
+
+
+def _by_seeks(conn: Connection, run_id: int, number: int, wanted: list[tuple[int, int]]) -> dict:
+    """One correlated LIMIT 1 sub-query per rule: an index seek each (SQLite and PostgreSQL)."""
+    f = FIRED.alias("f")
+    latest = (select(f.c.strength_after)
+              .where(f.c.run_id == RULES.c.run_id, f.c.hosv == RULES.c.hosv, f.c.rule_id == RULES.c.rule_id,
+                     f.c.iteration < number)
+              .order_by(f.c.iteration.desc(), f.c.order_i.desc()).limit(1).scalar_subquery())
+    found: dict[tuple[int, int], float] = {}
+    for start in range(0, len(wanted), 400):
+        chunk = wanted[start:start + 400]
+        query = (select(RULES.c.hosv, RULES.c.rule_id, latest.label("strength"))
+                 .where(RULES.c.run_id == run_id, tuple_(RULES.c.hosv, RULES.c.rule_id).in_(chunk)))
+        found.update({(h, r): s for h, r, s in conn.execute(query) if s is not None})
+    return found
+
+
+def _by_scan(conn: Connection, run_id: int, number: int, wanted: list[tuple[int, int]]) -> dict:
+    """Without the index: read the run's earlier trace once, newest iteration first, and stop as
+    soon as every wanted rule has been seen (rules that never fired before cost the whole scan)."""
+    missing = set(wanted)
+    hosvs = sorted({h for h, _ in wanted})
+    rules = sorted({r for _, r in wanted})
+    query = (select(FIRED.c.hosv, FIRED.c.rule_id, FIRED.c.strength_after)
+             .where(FIRED.c.run_id == run_id, FIRED.c.iteration < number, FIRED.c.hosv.in_(hosvs),
+                    FIRED.c.rule_id.in_(rules))
+             .order_by(FIRED.c.iteration.desc(), FIRED.c.hosv.desc(), FIRED.c.order_i.desc()))
+    found: dict[tuple[int, int], float] = {}
+    result = conn.execute(query)
+    try:
+        for hosv, rule_id, strength in result:
+            key = (hosv, rule_id)
+            if key in missing:
+                found[key] = strength
+                missing.discard(key)
+                if not missing:
+                    break
+    finally:
+        result.close()
+    return found
