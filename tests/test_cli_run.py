@@ -55,7 +55,7 @@ def test_run_reports_convergence_and_the_learned_steps(tmp_path, roles):
     assert result.exit_code == 0, result.output
     assert cell(result.output, "converged") == "yes"
     assert cell(result.output, "iterations") == "3"
-    assert cell(result.output, "steps of the learned plan") == "9"  # the hand timeline of test_sim_scripted
+    assert cell(result.output, "steps of the learned plan") == "8"  # the hand timeline of test_sim_scripted
 
 
 def test_progress_mode_also_succeeds():

@@ -36,12 +36,14 @@ class _Section(BaseModel):
 
     @field_validator("*", mode="before")
     @classmethod
-    def _no_bool_for_numbers(cls, value: Any, info: Any) -> Any:
-        """``true`` is not a number: pydantic's lax mode would read it as 1, a TOML typo would go unnoticed."""
-        if isinstance(value, bool):
-            annotation = cls.model_fields[info.field_name].annotation
-            if annotation in (int, float, Optional[int], Optional[float]):
-                raise ValueError("must be a number, not a boolean")
+    def _exact_types(cls, value: Any, info: Any) -> Any:
+        """TOML has real types, so use them: pydantic's lax mode would read ``true`` or ``"5"`` as a
+        number and ``"yes"`` as a boolean, and a typo in a file would go unnoticed."""
+        annotation = cls.model_fields[info.field_name].annotation
+        if annotation in (int, float, Optional[int], Optional[float]) and isinstance(value, (bool, str)):
+            raise ValueError(f"must be a number, not {type(value).__name__} {value!r}")
+        if annotation is bool and not isinstance(value, bool):
+            raise ValueError(f"must be true or false, not {value!r}")
         return value
 
 

@@ -28,6 +28,26 @@ JEM, CONSTRUCTION, CONNECTING, SPACE = 0, 1, 2, 3
 TASK_NAMES = {BUILD: "build", CONNECT: "connect", RETURN: "return"}
 
 
+DECISION_PRIORITY = 2  # after every normal-priority event (arrivals, connections, the end) of the same instant
+
+
+class DecisionPhase(simpy.events.Event):
+    """An event that fires *now*, but after all normal-priority events of this instant.
+
+    Every step has two phases: first all HOSVs finish the moves of the previous step (arrivals, the
+    routine, detecting an expired wait), then they decide. Without this, an HOSV processed early at
+    time s could fire a rule before another HOSV's arrival at s completes the truss, and a fired rule
+    after the end would be reinforced. The iteration's end event is normal priority, so it always
+    comes before the decisions of its instant.
+    """
+
+    def __init__(self, env: simpy.Environment) -> None:
+        super().__init__(env)
+        self._ok = True
+        self._value = None
+        env.schedule(self, DECISION_PRIORITY)
+
+
 class Hosv:
     """One robot's body in one iteration, driven by its persistent :class:`Agent`."""
 
@@ -207,7 +227,7 @@ class Hosv:
         action = 0 if rule is None else self.actions[rule]
         performed = self.decide(action)
         self.fired.append((self.env.now, state, rule, action, performed, self.position))
-        self.previous_action = action
+        self.previous_action = action if performed else 0  # "a previously performed action" (§3.4)
         return action, performed
 
     def _travelling(self, action: int, performed: bool) -> bool:
@@ -223,6 +243,7 @@ class Hosv:
             if (wait is not None and now - wait >= period) or (blocked is not None and now - blocked >= period):
                 world.declare_deadlock(self)
                 return
+            yield DecisionPhase(env)
             action, performed = self._fire()
             if performed and action and self.task is not None and not self.at_target:
                 yield from self._move_one_cell(1)
@@ -234,6 +255,7 @@ class Hosv:
         """Decision-point mode: a rule fires at the JEM, on arrival, and when a wait ends."""
         env, world = self.env, self.world
         while not world.end.triggered:
+            yield DecisionPhase(env)
             action, performed = self._fire()
             if self._travelling(action, performed):
                 while not self.at_target and self.task is not None and not world.end.triggered:
