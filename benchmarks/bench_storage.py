@@ -1,0 +1,194 @@
+"""Storage benchmark: does the trace writer keep up with the simulation?
+
+Prints, for the issue's targets:
+
+1. rows/s of the project's trace writer (records -> rows -> executemany, in its transaction) versus
+   raw ``sqlite3`` ``executemany`` of the same rows, already built, into the same schema, in the same
+   process (target: writer >= 80% of raw);
+2. bytes per fired-rule row on disk;
+3. wall time of a default learning run with the trace stored versus not stored (target: <= 20%);
+4. time to fetch one iteration's fired rules from a database of 10 million fired-rule rows
+   (target: < 10 ms). That database is built quickly by raw executemany into a temporary directory,
+   copying the measured run's rows under new run ids — said so in the output.
+
+Run: ``python benchmarks/bench_storage.py`` (``--rows N`` changes the size of the big database,
+``--repeat K`` the number of timed repetitions; the best is reported).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sqlite3
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from truss_des.config import build_config
+from truss_des.db.store import open_store
+from truss_des.db.writer import FIRED_COLUMNS, ITERATION_COLUMNS, fired_rows, iteration_row
+from truss_des.runner import execute
+from truss_des.sim.learner import learn
+
+
+def fresh_store(directory: Path, name: str):
+    return open_store(directory / name, batch_rows=10**9, batch_seconds=10**9)
+
+
+def writer_rate(records, directory: Path, tag: str) -> tuple[float, int, Path]:
+    """Rows/s of the project's writer: conversion from records included, one transaction."""
+    config = build_config({})
+    store = fresh_store(directory, f"writer-{tag}.db")
+    run_id = store.begin_run(config)
+    started = time.perf_counter()
+    for record in records:
+        store.add_iteration(run_id, record)
+    store.flush()
+    elapsed = time.perf_counter() - started
+    store.close()
+    rows = sum(r.fired_count for r in records)
+    return rows / elapsed, rows, directory / f"writer-{tag}.db"
+
+
+def raw_rate(records, directory: Path, tag: str) -> float:
+    """Rows/s of plain sqlite3 executemany of the same, pre-built rows into the same schema."""
+    path = directory / f"raw-{tag}.db"
+    fresh_store(directory, path.name).close()  # same schema, pragmas and journal mode
+    iterations = [iteration_row(1, r) for r in records]
+    fired = [row for r in records for row in fired_rows(1, r)]
+    connection = sqlite3.connect(path, isolation_level=None)
+    connection.execute("PRAGMA synchronous = NORMAL")
+    connection.execute("PRAGMA foreign_keys = ON")
+    connection.execute("INSERT INTO runs (id, status, method, hosv, seed, r, g, firing, rule_set, deadlock_period,"
+                       " max_steps, max_iterations, triangles, bay_capacity, config, config_fingerprint,"
+                       " package_version, started_at) VALUES (1, 'running', 'e', 5, 0, 1, 0.5, 'every_step',"
+                       " 'paper', 20, 500, 500, 6, 3, '{}', 'x', 'x', '2024-01-01')")
+    started = time.perf_counter()
+    connection.execute("BEGIN IMMEDIATE")
+    connection.executemany(f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
+                           f"({', '.join('?' * len(ITERATION_COLUMNS))})", iterations)
+    connection.executemany(f"INSERT INTO fired_rules ({', '.join(FIRED_COLUMNS)}) VALUES "
+                           f"({', '.join('?' * len(FIRED_COLUMNS))})", fired)
+    connection.execute("COMMIT")
+    elapsed = time.perf_counter() - started
+    connection.close()
+    return len(fired) / elapsed
+
+
+def bytes_per_row(path: Path) -> float:
+    connection = sqlite3.connect(path)
+    pages = connection.execute("SELECT SUM(pgsize) FROM dbstat WHERE name IN ('fired_rules')").fetchone()[0] \
+        if _has_dbstat(connection) else None
+    count = connection.execute("SELECT COUNT(*) FROM fired_rules").fetchone()[0]
+    connection.close()
+    return (pages if pages is not None else path.stat().st_size) / count
+
+
+def _has_dbstat(connection) -> bool:
+    try:
+        connection.execute("SELECT 1 FROM dbstat LIMIT 1")
+        return True
+    except sqlite3.OperationalError:
+        return False
+
+
+def run_overhead(directory: Path, repeat: int) -> tuple[float, float, int]:
+    """Best-of wall time of execute() on the default configuration without and with the store."""
+    config = build_config({})
+    plain, stored = [], []
+    fired = 0
+    for k in range(repeat):
+        started = time.perf_counter()
+        execute(config)
+        plain.append(time.perf_counter() - started)
+        path = directory / f"run-{k}.db"
+        with open_store(path) as store:  # opening (creating the schema) is not part of the run
+            started = time.perf_counter()
+            result = execute(config, store)
+        stored.append(time.perf_counter() - started)
+        fired = result.fired_rules
+    return min(plain), min(stored), fired
+
+
+def big_database(records, directory: Path, target_rows: int) -> tuple[Path, int, float]:
+    path = directory / "big.db"
+    fresh_store(directory, path.name).close()
+    base_fired = [row[1:] for r in records for row in fired_rows(0, r)]
+    base_iterations = [row[1:] for row in (iteration_row(0, r) for r in records)]
+    connection = sqlite3.connect(path, isolation_level=None)
+    connection.execute("PRAGMA synchronous = OFF")
+    connection.execute("PRAGMA foreign_keys = OFF")
+    insert_fired = (f"INSERT INTO fired_rules ({', '.join(FIRED_COLUMNS)}) VALUES "
+                    f"({', '.join('?' * len(FIRED_COLUMNS))})")
+    insert_iter = (f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
+                   f"({', '.join('?' * len(ITERATION_COLUMNS))})")
+    started = time.perf_counter()
+    total, run_id = 0, 0
+    connection.execute("BEGIN")
+    while total < target_rows:
+        run_id += 1
+        connection.execute("INSERT INTO runs (id, status, method, hosv, seed, r, g, firing, rule_set,"
+                           " deadlock_period, max_steps, max_iterations, triangles, bay_capacity, config,"
+                           " config_fingerprint, package_version, started_at) VALUES (?, 'complete', 'e', 5, ?,"
+                           " 1, 0.5, 'every_step', 'paper', 20, 500, 500, 6, 3, '{}', 'x', 'x', '2024-01-01')",
+                           (run_id, run_id))
+        connection.executemany(insert_iter, [(run_id, *row) for row in base_iterations])
+        connection.executemany(insert_fired, [(run_id, *row) for row in base_fired])
+        total += len(base_fired)
+    connection.execute("COMMIT")
+    connection.close()
+    return path, total, time.perf_counter() - started
+
+
+def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tuple[float, float, int]:
+    connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    times, count = [], 0
+    step = max(1, runs // 20)
+    for k in range(samples):
+        run_id = 1 + (k * step) % runs
+        iteration = 1 + (k * 7919) % iterations
+        started = time.perf_counter()
+        rows = connection.execute("SELECT * FROM fired_rules WHERE run_id = ? AND iteration = ?",
+                                  (run_id, iteration)).fetchall()
+        times.append(time.perf_counter() - started)
+        count = len(rows)
+    connection.close()
+    return statistics.median(times) * 1000, max(times) * 1000, count
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rows", type=int, default=10_000_000, help="fired-rule rows of the big database")
+    parser.add_argument("--repeat", type=int, default=3, help="timed repetitions (best reported)")
+    args = parser.parse_args()
+    config = build_config({})
+    records, _ = learn(config)
+    with tempfile.TemporaryDirectory(prefix="truss-des-bench-") as tmp:
+        directory = Path(tmp)
+        ours, raws = [], []
+        for k in range(args.repeat):
+            rate, rows, path = writer_rate(records, directory, str(k))
+            ours.append(rate)
+            raws.append(raw_rate(records, directory, str(k)))
+        best_ours, best_raw = max(ours), max(raws)
+        print(f"trace writer        : {best_ours:12,.0f} rows/s  (records -> rows -> multi-row executemany, {rows:,} rows)")
+        print(f"raw sqlite3         : {best_raw:12,.0f} rows/s  (executemany of pre-built rows, same schema)")
+        print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%)")
+        print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_rules b-tree pages / rows; "
+              f"whole file {path.stat().st_size / rows:.1f})")
+        plain, stored, fired = run_overhead(directory, args.repeat)
+        print(f"run without store   : {plain:12.3f} s   (default configuration, {fired:,} fired rules)")
+        print(f"run with store      : {stored:12.3f} s")
+        print(f"storage overhead    : {stored / plain - 1:12.0%}      (target <= 20%)")
+        started = time.perf_counter()
+        big, total, build = big_database(records, directory, args.rows)
+        runs = -(-total // sum(r.fired_count for r in records))
+        print(f"big database        : {total:,} fired-rule rows in {runs} runs, built by raw executemany "
+              f"in {build:.0f} s in a temp dir ({os.path.getsize(big) / 1e6:,.0f} MB)")
+        median, worst, count = fetch_time(big, runs, len(records))
+        print(f"fetch one iteration : {median:12.2f} ms median, {worst:.2f} ms worst  ({count} rows; target < 10 ms)")
+
+
+if __name__ == "__main__":
+    main()
