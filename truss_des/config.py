@@ -23,6 +23,10 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised only on Python 3.10
     import tomli as tomllib
 
+# Bump whenever a change to the simulation changes what some configuration computes: the revision is
+# part of every fingerprint, so a sweep never reuses results of an older model for a newer one.
+MODEL_REVISION = 2
+
 Method = Literal["a", "b", "c", "d", "e"]
 METHODS: tuple[str, ...] = ("a", "b", "c", "d", "e")
 
@@ -197,8 +201,9 @@ class Config(_Section):
         return self.model_dump(mode="json")
 
     def fingerprint(self) -> str:
-        """A stable hash of every field: two configurations with the same fingerprint run identically."""
-        canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        """A stable hash of every field and the model revision: equal fingerprints run identically."""
+        payload = {"model_revision": MODEL_REVISION, "config": self.to_dict()}
+        canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
 
