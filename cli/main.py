@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import typer
 
+from truss_des.cli import audit as audit_command
 from truss_des.cli import db as db_command
 from truss_des.cli import query as query_command
 from truss_des.cli import run as run_command
@@ -35,6 +36,7 @@ app.command("run")(run_command.run)
 app.command("query", cls=query_command.QueryCommand)(query_command.query)
 app.add_typer(db_command.app, name="db")
 app.command("sweep")(sweep_command.sweep)
+app.command("audit")(audit_command.audit)
 
 
 def main() -> None:  # pragma: no cover - console entry

@@ -177,9 +177,7 @@ def verdict(head: Any, waits: Sequence[Any]) -> Verdict:
 def reason(kind: str, waits: Sequence[Any]) -> str:
     """One sentence with the evidence, in the terms of Fig. 7."""
     everyone = [w.hosv for w in waits]
-    unserved = sorted({w.target for w in waits if w.waiting_for in ("connection", "beams")
-                       and not parse_blocked_by(w.blocked_by) and w.target})
-    nobody = f"; nobody is coming for {', '.join(unserved)}" if unserved else ""
+    nobody = _nobody_coming(waits)
     if kind == "a":
         beams = ", ".join(f"{w.holding}" for w in waits if w.holding is not None and w.holding >= 0)
         places = sorted({w.place for w in waits if w.location == 1})
@@ -205,6 +203,24 @@ def reason(kind: str, waits: Sequence[Any]) -> str:
         parts.append(f"{hosv_ids(idle)} {'is' if len(idle) == 1 else 'are'} not waiting "
                      f"({'; '.join(_doing(w) for w in waits if not w.waiting_for)})")
     return "; ".join(parts) or "no HOSV is waiting"
+
+
+def _nobody_coming(waits: Sequence[Any]) -> str:
+    """"; nobody is coming to connect vertex 0 / to bring beams 2, 3": waits that point at nobody."""
+    vertices, beams = set(), set()
+    for w in waits:
+        if parse_blocked_by(w.blocked_by) or not w.target:
+            continue
+        if w.waiting_for == "connection":
+            vertices.add(int(w.target.split()[-1]))
+        elif w.waiting_for == "beams" and w.target.startswith("beams "):
+            beams |= {int(b) for b in w.target[len("beams "):].split(",")}
+    parts = []
+    if vertices:
+        parts.append("to connect vertex " + ", ".join(map(str, sorted(vertices))))
+    if beams:
+        parts.append("to bring beam" + ("s " if len(beams) > 1 else " ") + ", ".join(map(str, sorted(beams))))
+    return "; nobody is coming " + " or ".join(parts) if parts else ""
 
 
 def _doing(w: Any) -> str:
