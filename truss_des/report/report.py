@@ -1,0 +1,150 @@
+"""``truss-des report``: from a stored sweep to Fig. 9, the learning curves, the tables and the claims.
+
+:func:`write_report` reads one selection of runs (:func:`truss_des.report.summary.load_selection`),
+optionally re-decides convergence under another criterion from the stored iterations, and writes
+into the output directory:
+
+* ``fig9.png`` / ``fig9.svg`` — the paper's Fig. 9;
+* ``learning_curves.png`` / ``.svg`` — steps and deadlock rate per iteration, per method and team size;
+* ``summary.csv`` / ``summary.md`` — one row per method x HOSVs;
+* ``claims.md`` / ``claims.csv`` — each claim of sections 4.2 and 5.1 with its verdict and reason;
+* ``sweep.json`` — the sweep as stored (spec, root seed) and the configuration every run shares.
+
+Everything is a function of the database contents: no time stamps, no paths of this machine, sorted
+inputs, fixed figure metadata — the same database gives byte-identical files.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from sqlalchemy import URL
+
+from truss_des.report import claims as claim_checks
+from truss_des.report import figures
+from truss_des.report.summary import (
+    ReportError,
+    Selection,
+    load_selection,
+    post_hoc_convergence,
+    summarize,
+    summary_markdown,
+)
+
+FILES = ("fig9.png", "fig9.svg", "learning_curves.png", "learning_curves.svg", "summary.csv", "summary.md",
+         "claims.md", "claims.csv", "sweep.json")
+# configuration fields worth naming in the tables' header (everything is in sweep.json)
+HEADLINE_FIELDS = ("learning.R", "learning.G", "learning.sequence", "rules.firing", "rules.rule_set",
+                   "iteration.deadlock_period", "space.bay_capacity", "convergence.window",
+                   "convergence.tolerance", "convergence.max_iterations")
+
+
+@dataclass(frozen=True)
+class Report:
+    """What a report computed and where it wrote it."""
+
+    selection: Selection
+    summary: pd.DataFrame
+    claims: list[claim_checks.ClaimResult]
+    files: list[Path]
+
+
+def prepare_output(out: Path) -> Path:
+    """Create ``out`` (and parents) if needed; refuse a file or a directory we cannot write into."""
+    if out.exists() and not out.is_dir():
+        raise ReportError(f"--out {out} is a file, not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ReportError(f"cannot create the output directory {out}: {exc.strerror}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ReportError(f"cannot write into the output directory {out}: permission denied")
+    return out
+
+
+def select(url: str | Path | URL, sweep_id: int | None = None, where: Mapping[str, Any] | None = None,
+           window: int | None = None, tolerance: float | None = None) -> Selection:
+    """The runs a report is about; with ``window``/``tolerance``, convergence re-decided post hoc."""
+    selection = load_selection(url, sweep_id=sweep_id, where=where)
+    if window is not None or tolerance is not None:
+        window = int(selection.base.get("convergence.window", 5)) if window is None else window
+        tolerance = float(selection.base.get("convergence.tolerance", 0.0)) if tolerance is None else tolerance
+        selection = post_hoc_convergence(selection, window, tolerance)
+    return selection
+
+
+def context_text(selection: Selection) -> str:
+    """A few lines saying which runs and which configuration the tables describe."""
+    runs = selection.runs
+    sweep = (f"sweep {selection.sweep_id} {selection.sweep_name!r}" if selection.sweep_id is not None
+             else "runs without a sweep")
+    lines = [f"Data: {sweep}, {len(runs)} finished runs ({runs['method'].nunique()} methods × "
+             f"{runs['hosv'].nunique()} team sizes × up to {int(runs.groupby(['method', 'hosv']).size().max())} "
+             f"seeds)."]
+    if selection.skipped:
+        lines.append("Left out (not finished): " + ", ".join(f"{n} {s}" for s, n in sorted(selection.skipped.items()))
+                     + ".")
+    if selection.where:
+        lines.append("Selected with: " + ", ".join(f"`{k} = {v}`" for k, v in selection.where.items()) + ".")
+    period = sorted({int(p) for p in runs["deadlock_period"]})
+    shown = []
+    for key in HEADLINE_FIELDS:
+        value = selection.base.get(key)
+        if key == "iteration.deadlock_period" and value is None:
+            value = f"unset → {', '.join(map(str, period))}"
+        shown.append(f"`{key} = {value}`")
+    lines.append("Configuration: " + ", ".join(shown) + ".")
+    if "censored" in runs:
+        censored = int(runs["censored"].sum())
+        lines.append(f"Convergence re-decided after the fact from the stored iterations (window "
+                     f"{selection.base['convergence.window']}, tolerance {selection.base['convergence.tolerance']}); "
+                     f"{censored} runs had stopped at the stored criterion before the new one could decide "
+                     "(censored, counted as not converged).")
+    return "\n".join(lines)
+
+
+def _sweep_json(selection: Selection) -> str:
+    data = {"sweep_id": selection.sweep_id, "name": selection.sweep_name, "spec": selection.spec,
+            "where": selection.where, "shared_configuration": selection.base,
+            "runs": len(selection.runs), "skipped": selection.skipped}
+    return json.dumps(data, indent=2, sort_keys=True, default=str) + "\n"
+
+
+def _write_text(path: Path, text: str) -> Path:
+    with path.open("w", encoding="utf-8", newline="\n") as handle:
+        handle.write(text)
+    return path
+
+
+def write_report(url: str | Path | URL, out: str | Path, *, sweep_id: int | None = None,
+                 where: Mapping[str, Any] | None = None, window: int | None = None,
+                 tolerance: float | None = None, curve_window: int = 25) -> Report:
+    """Compute the summary and claims of one selection and write every file of :data:`FILES` to ``out``."""
+    out = prepare_output(Path(out))
+    selection = select(url, sweep_id, where, window, tolerance)
+    table = summarize(selection)
+    results = claim_checks.evaluate(table)
+    context = context_text(selection)
+    files: list[Path] = []
+    title = f"Fig. 9 reproduced: {selection.sweep_name or 'runs'} ({len(selection.runs)} runs)"
+    try:
+        files += figures.save(figures.fig9(table, selection.runs, title), out / "fig9")
+        data = figures.curves(selection.runs, selection.iterations, curve_window)
+        files += figures.save(figures.learning_curves(data, curve_window), out / "learning_curves")
+        table.to_csv(out / "summary.csv", index=False, float_format="%.6g", lineterminator="\n")
+        files.append(out / "summary.csv")
+        files.append(_write_text(out / "summary.md", f"# Summary per method × HOSVs\n\n{context}\n\n"
+                                 f"{summary_markdown(table)}"))
+        files.append(_write_text(out / "claims.md", claim_checks.claims_markdown(results, context)))
+        claim_checks.claims_frame(results).to_csv(out / "claims.csv", index=False, lineterminator="\n")
+        files.append(out / "claims.csv")
+        files.append(_write_text(out / "sweep.json", _sweep_json(selection)))
+    except OSError as exc:
+        raise ReportError(f"cannot write the report into {out}: {exc.strerror or exc}") from None
+    return Report(selection, table, results, files)
