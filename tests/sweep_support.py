@@ -5,6 +5,7 @@ Runs are compared by run key, never by run id: ids depend on the order runs fini
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -56,7 +57,12 @@ def stored_trace(db: str | Path, table: str) -> list[tuple]:
 
 
 def _plain(value: Any) -> Any:
-    return int(value) if isinstance(value, bool) else value
+    """Backend-neutral values: SQLite gives booleans as 0/1 and JSON as text, PostgreSQL as bool/dict."""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, str) and value.startswith("{"):
+        return json.loads(value)
+    return value
 
 
 def assert_same_results(first: str | Path, second: str | Path) -> None:
@@ -66,6 +72,10 @@ def assert_same_results(first: str | Path, second: str | Path) -> None:
     for key in runs_a:
         a = {k: _plain(v) for k, v in runs_a[key].items()}
         b = {k: _plain(v) for k, v in runs_b[key].items()}
-        assert a == b, f"run {key} differs"
+        assert a == b, f"run {key} differs: {_difference(a, b)}"
     for table in TRACE_TABLES:
         assert stored_trace(first, table) == stored_trace(second, table), f"{table} differs"
+
+
+def _difference(a: dict[str, Any], b: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    return {k: (a.get(k), b.get(k)) for k in a.keys() | b.keys() if a.get(k) != b.get(k)}

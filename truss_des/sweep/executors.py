@@ -168,7 +168,7 @@ class DaskExecutor:
         client = self._client
         assert client is not None, "use the executor as a context manager"
         futures = {client.submit(fn, task, key=f"truss-des-run-{task.key}", pure=False): task for task in tasks}
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             task = futures.pop(future)
             try:
                 yield task, future.result()

@@ -1,0 +1,131 @@
+"""A real sweep process killed with SIGKILL at several moments, then resumed; SIGINT/SIGTERM stop cleanly.
+
+The sweep runs as ``.venv/bin/truss-des sweep`` in a subprocess with two worker processes, exactly as
+a user runs it. After every kill the same command is run again; at the end every run must be stored
+exactly once, complete, with results identical to an uninterrupted sweep, and SQLite must report the
+file intact.
+"""
+
+from __future__ import annotations
+
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from sweep_support import assert_same_results, stored_runs
+
+from truss_des.sweep import run_sweep
+from truss_des.sweep.grid import build_spec
+
+EXE = Path(sys.executable).with_name("truss-des")
+SPEC = {"name": "kill", "seeds": 2, "convergence": {"max_iterations": 60},
+        "grid": {"learning.method": ["c", "e"], "hosv": [3, 5, 6]}}  # 12 runs of a few tenths of a second each
+TOML = ('name = "kill"\nseeds = 2\n[convergence]\nmax_iterations = 60\n'
+        '[grid]\n"learning.method" = ["c", "e"]\nhosv = [3, 5, 6]\n')
+
+
+def command(config: Path, db: Path) -> list[str]:
+    return [str(EXE), "sweep", "--config", str(config), "--db", str(db), "--workers", "2", "--quiet"]
+
+
+def complete_runs(db: Path) -> int:
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as connection:
+            return connection.execute("SELECT count(*) FROM runs WHERE status = 'complete'").fetchone()[0]
+    except sqlite3.OperationalError:  # schema not created yet
+        return 0
+
+
+def children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (the sweep's workers), from /proc."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def start_and_kill(config: Path, db: Path, after_complete: int, sig: int, deadline: float = 60) -> tuple[int, list[int]]:
+    """Start the sweep, wait until ``after_complete`` runs are stored complete, send ``sig``.
+
+    Returns the exit code and the pids of the sweep's child processes at the moment of the signal.
+    """
+    process = subprocess.Popen(command(config, db), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    stop = time.monotonic() + deadline
+    while complete_runs(db) < after_complete and process.poll() is None and time.monotonic() < stop:
+        time.sleep(0.02)
+    workers = children(process.pid)
+    if process.poll() is None:
+        process.send_signal(sig)
+    process.wait(30)
+    return process.returncode, workers
+
+
+def assert_gone(pids: list[int], within: float = 15) -> None:
+    stop = time.monotonic() + within
+    while any(alive(pid) for pid in pids) and time.monotonic() < stop:
+        time.sleep(0.05)
+    assert not [pid for pid in pids if alive(pid)], "worker processes outlived the sweep"
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("reference") / "reference.db"
+    run_sweep(build_spec(SPEC), str(path), executor="local")
+    return path
+
+
+def test_kill_9_at_several_points_then_resume_stores_every_run_once_and_identically(tmp_path, reference):
+    config = tmp_path / "sweep.toml"
+    config.write_text(TOML)
+    db = tmp_path / "killed.db"
+    cut_short = 0
+    for after in (0, 1, 4, 8):  # before the first run is stored, then after 1, 4 and 8 of 12
+        code, workers = start_and_kill(config, db, after, signal.SIGKILL)
+        cut_short += code == -signal.SIGKILL and complete_runs(db) < 12
+        assert_gone(workers)  # on Linux, workers die with the sweep (PR_SET_PDEATHSIG)
+        with sqlite3.connect(db) as connection:
+            assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    assert cut_short >= 3, "the sweep finished before it could be killed: make its runs longer"
+    done = subprocess.run(command(config, db), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "0 failed" in done.stdout and "reused" in done.stdout
+    runs = stored_runs(db)  # raises if any key is stored twice
+    assert len(runs) == 12 and {row["status"] for row in runs.values()} == {"complete"}
+    assert_same_results(db, reference)
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert connection.execute("PRAGMA foreign_key_check").fetchall() == []
+
+
+def test_sigint_then_sigterm_exit_130_and_the_same_command_then_completes_the_sweep(tmp_path, reference):
+    config = tmp_path / "sweep.toml"
+    config.write_text(TOML)
+    db = tmp_path / "stopped.db"
+    for sig, after in ((signal.SIGINT, 1), (signal.SIGTERM, 3)):
+        code, workers = start_and_kill(config, db, after, sig)
+        assert code == 130, f"{signal.Signals(sig).name}: exit {code}"
+        assert_gone(workers)
+        statuses = {row["status"] for row in stored_runs(db).values()}
+        assert statuses <= {"complete", "interrupted"} and complete_runs(db) < 12
+    done = subprocess.run(command(config, db), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert_same_results(db, reference)
