@@ -48,7 +48,7 @@ class LocalState:
         return (self.previous_action, self.location, self.beams_remain, self.connected)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: a frozen dataclass costs ~6x more to build, and there are millions
 class FiredRule:
     """One rule firing of one HOSV, with the strength update it received at the iteration's end.
 
