@@ -45,7 +45,7 @@ def test_kind_c_edges_say_what_is_waited_for_and_what_the_holder_does(stored):
     edges = {(e.waiter, e.holder): e for e in audit.graph.edges}
     assert (edges[(2, 0)].waiting_for, edges[(2, 0)].target, edges[(2, 0)].since) == ("passage", "bay 0", 1)
     assert (edges[(0, 2)].waiting_for, edges[(0, 2)].target, edges[(0, 2)].since) == ("connection", "vertex 0", 2)
-    assert edges[(0, 2)].holder_doing.startswith("connect vertex 0 at ")
+    assert edges[(0, 2)].holder_doing == "connect vertex 0, space at cell 1"
     nodes = {n.hosv: n for n in audit.graph.nodes}
     assert (nodes[2].waited, nodes[0].waited, audit.verdict.time, audit.verdict.detected_by) == (5, 4, 6, 2)
     assert [nodes[h].holding for h in (0, 1, 2)] == [0, 1, None]

@@ -244,7 +244,7 @@ def wait_graph(waits: Sequence[Any], at: int) -> WaitGraph:
     for w in waits:
         for holder in successors[w.hosv]:
             other = by_id.get(holder)
-            doing = f"{other.task or 'no task'} at {other.place}" if other is not None else "not in the snapshot"
+            doing = f"{other.task or 'no task'}, {other.place}" if other is not None else "not in the snapshot"
             edges.append(WaitEdge(waiter=w.hosv, holder=holder, waiting_for=w.waiting_for or "", target=w.target,
                                   since=w.since, holder_doing=doing, in_cycle=(w.hosv, holder) in on_cycle))
     return WaitGraph(nodes=nodes, edges=tuple(edges), cycles=tuple(cycles))

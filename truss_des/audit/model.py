@@ -109,7 +109,7 @@ class WaitEdge:
     waiting_for: str
     target: str | None
     since: int | None
-    holder_doing: str  # the holder's task and place, e.g. "build beam 0 at beam 0 (0-1)"
+    holder_doing: str  # the holder's task and place, e.g. "build beam 0, beam 0 (0-1)"
     in_cycle: bool
 
 
