@@ -210,7 +210,8 @@ def post_hoc_convergence(selection: Selection, window: int, tolerance: float) ->
     updated = selection.runs.copy()
     for column in ("converged", "convergence_iteration", "learned_steps", "censored"):
         updated[column] = [row[column] for row in rows]
-    updated["convergence_iteration"] = updated["convergence_iteration"].astype("object")
+    updated["convergence_iteration"] = updated["convergence_iteration"].astype(float)
+    updated["learned_steps"] = updated["learned_steps"].astype(float)
     base = dict(selection.base)
     base["convergence.window"], base["convergence.tolerance"] = window, tolerance
     return Selection(runs=updated, iterations=selection.iterations, sweep_id=selection.sweep_id,
