@@ -141,7 +141,8 @@ def big_database(records, directory: Path, target_rows: int) -> tuple[Path, int,
     return path, total, time.perf_counter() - started
 
 
-def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tuple[float, float, int]:
+def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tuple[float, float, float, int]:
+    """Median, 95th percentile and first (cold page cache of a fresh connection) fetch time, in ms."""
     connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
     times, count = [], 0
     step = max(1, runs // 20)
@@ -154,7 +155,9 @@ def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tu
         times.append(time.perf_counter() - started)
         count = len(rows)
     connection.close()
-    return statistics.median(times) * 1000, max(times) * 1000, count
+    ordered = sorted(times)
+    return (statistics.median(times) * 1000, ordered[int(0.95 * (len(ordered) - 1))] * 1000, times[0] * 1000,
+            count)
 
 
 def main() -> None:
@@ -186,8 +189,9 @@ def main() -> None:
         runs = -(-total // sum(r.fired_count for r in records))
         print(f"big database        : {total:,} fired-rule rows in {runs} runs, built by raw executemany "
               f"in {build:.0f} s in a temp dir ({os.path.getsize(big) / 1e6:,.0f} MB)")
-        median, worst, count = fetch_time(big, runs, len(records))
-        print(f"fetch one iteration : {median:12.2f} ms median, {worst:.2f} ms worst  ({count} rows; target < 10 ms)")
+        median, p95, first, count = fetch_time(big, runs, len(records))
+        print(f"fetch one iteration : {median:12.2f} ms median, {p95:.2f} ms p95, {first:.2f} ms first (cold)"
+              f"  (~{count} rows; target < 10 ms)")
 
 
 if __name__ == "__main__":

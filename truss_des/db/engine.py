@@ -167,7 +167,7 @@ def translate(exc: BaseException, url: URL, doing: str) -> StoreError:
         return StoreError(f"the server rejected the user or password for {where} ({message})")
     if isinstance(original, ImportError):
         return StoreError(missing_driver(url, original))
-    if isinstance(exc, DBAPIError) and exc.connection_invalidated or "connection" in lowered and "fail" in lowered:
+    if (isinstance(exc, DBAPIError) and exc.connection_invalidated) or ("connection" in lowered and "fail" in lowered):
         return StoreError(f"cannot connect to {where}: {message}")
     return StoreError(f"database error while {doing} {where}: {message}")
 
