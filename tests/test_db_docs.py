@@ -71,11 +71,17 @@ def pg_db():
     yield from pg_schema_url()
 
 
-@pytest.mark.parametrize("sql", QUERIES, ids=[f"query{i + 1}" for i in range(len(QUERIES))])
+PORTABLE = [(i, sql) for i, sql in enumerate(QUERIES) if not sql.startswith("-- sqlite only")]
+
+
+def test_only_the_marked_queries_are_sqlite_specific():
+    """Every documented query but the ones marked SQLite-only also runs on PostgreSQL."""
+    assert len(QUERIES) - len(PORTABLE) <= 1
+
+
+@pytest.mark.parametrize("sql", [sql for _, sql in PORTABLE], ids=[f"query{i + 1}" for i, _ in PORTABLE])
 def test_documented_query_runs_on_postgresql(pg_db, sql):
-    """The same text on PostgreSQL (except the one marked SQLite-only)."""
-    if sql.startswith("-- sqlite only"):
-        pytest.skip("documented as SQLite syntax")
+    """The same text on PostgreSQL (the queries marked SQLite-only are left out, not skipped)."""
     engine = create_engine(pg_db)
     try:
         with engine.connect() as connection:
