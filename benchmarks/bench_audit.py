@@ -87,6 +87,18 @@ def measure(db: Path, run_id: int, iteration: int, repeats: int = 7) -> tuple[fl
     return statistics.median(queries), statistics.median(totals)
 
 
+def worst_case(db: Path, run_id: int, iteration: int) -> tuple[float, int, int]:
+    """Query time for the strengths of *every* rule of the run: a rule that never fired makes the
+    index-free scan read the run's whole earlier trace (an audit asks only for unfired alternatives)."""
+    from truss_des.audit import load
+
+    with load.reading(db) as conn:
+        pairs = [(r.hosv, r.rule_id) for r in load.rule_rows(conn, run_id)]
+        started = time.perf_counter()
+        found = load.strengths_before(conn, run_id, iteration, pairs)
+        return time.perf_counter() - started, len(found), len(pairs)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", type=int, default=10_000_000, help="fired_rules rows to build (default 10M)")
@@ -123,6 +135,9 @@ def run(db: Path, args: argparse.Namespace) -> None:
             with sqlite3.connect(db) as conn:
                 conn.execute(INDEX)
             print(f"created the index (run_id, hosv, rule_id, iteration, order_i) in {time.perf_counter() - t0:.1f} s")
+        worst, found, asked = worst_case(db, last, picks["last"])
+        print(f"{label} the rule index: strengths of all {asked} rules of the run at iteration {picks['last']} "
+              f"({asked - found} never fired before; the scan's worst case): {worst * 1000:.1f} ms")
         for name, number in picks.items():
             query, total = measure(db, last, number)
             verdict = "ok" if query < 0.2 else "OVER 0.2 s"

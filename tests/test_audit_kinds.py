@@ -104,3 +104,27 @@ def test_fired_rules_come_in_order_with_their_updates(stored):
 def test_cycle_finder_lists_each_elementary_cycle_once(edges, cycles):
     """Cycles start at their smallest HOSV and are reported once each."""
     assert find_cycles(edges) == cycles
+
+
+def test_gridlock_between_two_full_bays_names_both_bays_and_caps_the_cycles():
+    """HOSVs in two full bays, each wanting the other bay: one clause per bay; the cycle list is capped."""
+    from types import SimpleNamespace
+
+    from truss_des.audit.explain import CYCLE_LIMIT, reason, wait_graph
+
+    def wait(hosv, bay, other):
+        return SimpleNamespace(hosv=hosv, position=2 + bay, location=3, place=f"bay {bay} (passing)", holding=None,
+                               task="return", waiting_for="passage", target=f"bay {1 - bay}", since=12,
+                               blocked_by=",".join(map(str, other)))
+
+    def gridlock(left, right):
+        return [wait(h, 0, right) for h in left] + [wait(h, 1, left) for h in right]
+
+    text = reason("c", gridlock((0, 1, 2), (3, 4, 5)))
+    assert "HOSVs 0–2 cannot get through bay 1 since step 12: it is full with HOSVs 3–5" in text
+    assert "HOSVs 3–5 cannot get through bay 0 since step 12: it is full with HOSVs 0–2" in text
+    small = wait_graph(gridlock((0, 1, 2), (3, 4, 5)), 45)
+    assert len(small.cycles) == 9 + 18 + 12 and not small.cycles_truncated  # 2-, 4- and 6-cycles of K(3,3)
+    big = wait_graph(gridlock((0, 1, 2, 3), (4, 5, 6, 7)), 45)
+    assert len(big.cycles) == CYCLE_LIMIT and big.cycles_truncated
+    assert all(n.in_cycle for n in big.nodes)

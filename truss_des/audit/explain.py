@@ -53,6 +53,7 @@ from truss_des.sim.records import HosvWait
 from truss_des.sim.rules import parse_condition
 
 KINDS = ("a", "b", "c", "other")
+CYCLE_LIMIT = 50  # a gridlock between two full bays has many elementary cycles; list this many
 TRAVEL_ACTIONS = (1, 2, 3)
 
 
@@ -188,12 +189,7 @@ def reason(kind: str, waits: Sequence[Any]) -> str:
         return (f"{hosv_ids(everyone)} all wait at or head to connecting locations (vertices {vertices}) "
                 f"with no beam on board; none brings a beam{nobody}")
     if kind == "c":
-        blocked = [w for w in waits if w.waiting_for == "passage"]
-        first = blocked[0]
-        occupants = parse_blocked_by(first.blocked_by)
-        doing = "; ".join(_doing(w) for w in waits if w.hosv in occupants)
-        return (f"{hosv_ids([w.hosv for w in blocked])} cannot get through {first.target} since step {first.since}: "
-                f"it is full with {hosv_ids(occupants)} ({doing})")
+        return _blocked_reason(waits)
     waiting = [w for w in waits if w.waiting_for]
     parts = [f"HOSV {w.hosv} waits for {w.waiting_for} ({w.target}) since step {w.since}"
              + (f", held by {hosv_ids(parse_blocked_by(w.blocked_by))}" if w.blocked_by else ", and nobody is coming")
@@ -223,6 +219,25 @@ def _nobody_coming(waits: Sequence[Any]) -> str:
     return "; nobody is coming " + " or ".join(parts) if parts else ""
 
 
+def _blocked_reason(waits: Sequence[Any]) -> str:
+    """Kind (c), one clause per full bay: who cannot get through, since when, and who fills it."""
+    blocked = [w for w in waits if w.waiting_for == "passage"]
+    stuck = {w.hosv for w in blocked}
+    bays: dict[str, list[Any]] = {}
+    for w in blocked:
+        bays.setdefault(w.target, []).append(w)
+    clauses = []
+    for bay, group in bays.items():
+        occupants = sorted({h for w in group for h in parse_blocked_by(w.blocked_by)})
+        others = [w for w in waits if w.hosv in occupants and w.hosv not in stuck]
+        doing = "; ".join(_doing(w) for w in others)
+        if len(others) < len(occupants):
+            doing = (doing + "; " if doing else "") + "the others are blocked themselves"
+        clauses.append(f"{hosv_ids([w.hosv for w in group])} cannot get through {bay} since step "
+                       f"{min(w.since for w in group)}: it is full with {hosv_ids(occupants)} ({doing})")
+    return "; ".join(clauses)
+
+
 def _doing(w: Any) -> str:
     what = w.task or "no task"
     if w.waiting_for:
@@ -233,7 +248,9 @@ def _doing(w: Any) -> str:
 def wait_graph(waits: Sequence[Any], at: int) -> WaitGraph:
     by_id = {w.hosv: w for w in waits}
     successors = {w.hosv: parse_blocked_by(w.blocked_by) for w in waits}
-    cycles = find_cycles(successors)
+    cycles = find_cycles(successors, CYCLE_LIMIT + 1)
+    truncated = len(cycles) > CYCLE_LIMIT
+    cycles = cycles[:CYCLE_LIMIT]
     on_cycle = cycle_edges(cycles)
     in_cycle = {node for cycle in cycles for node in cycle}
     nodes = tuple(WaitNode(hosv=w.hosv, place=w.place, position=w.position, location=w.location, holding=w.holding,
@@ -247,7 +264,7 @@ def wait_graph(waits: Sequence[Any], at: int) -> WaitGraph:
             doing = f"{other.task or 'no task'}, {other.place}" if other is not None else "not in the snapshot"
             edges.append(WaitEdge(waiter=w.hosv, holder=holder, waiting_for=w.waiting_for or "", target=w.target,
                                   since=w.since, holder_doing=doing, in_cycle=(w.hosv, holder) in on_cycle))
-    return WaitGraph(nodes=nodes, edges=tuple(edges), cycles=tuple(cycles))
+    return WaitGraph(nodes=nodes, edges=tuple(edges), cycles=tuple(cycles), cycles_truncated=truncated)
 
 
 # -- the timeline -----------------------------------------------------------------------------------

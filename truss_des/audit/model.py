@@ -118,6 +118,7 @@ class WaitGraph:
     nodes: tuple[WaitNode, ...]
     edges: tuple[WaitEdge, ...]
     cycles: tuple[tuple[int, ...], ...]  # elementary cycles, each starting at its smallest HOSV
+    cycles_truncated: bool = False  # more cycles than listed (see explain.CYCLE_LIMIT)
 
 
 @dataclass(frozen=True)
@@ -217,6 +218,7 @@ class Audit:
                 "nodes": [_lists(asdict(n)) for n in self.graph.nodes],
                 "edges": [asdict(e) for e in self.graph.edges],
                 "cycles": [list(c) for c in self.graph.cycles],
+                "cycles_truncated": self.graph.cycles_truncated,
             },
             "timeline": [
                 {"hosv": hosv, "spans": [dict(asdict(s), duration=s.duration) for s in spans]}

@@ -19,6 +19,7 @@ from rich.text import Text
 from truss_des.audit.explain import hosv_ids
 from truss_des.audit.model import ACTIONS, KIND_TITLES, LOCATIONS, Audit, DeadlockList, Firing
 
+SHOWN_CYCLES = 5
 WHERE = {"travel": "moving", "blocked": "blocked", "wait": "waiting", "stay": "staying"}
 
 
@@ -68,9 +69,14 @@ def _graph(audit: Audit) -> RenderableType:
         table.add_row(Text(str(node.hosv), style="bold red" if node.in_cycle else ""), node.place, holds,
                       node.task or "—", waits, since, held)
     if audit.graph.cycles:
+        listed = audit.graph.cycles[:SHOWN_CYCLES]
         cycles = Text("cycles: ", style="bold red")
-        cycles.append(", ".join(" → ".join(f"HOSV {h}" for h in (*c, c[0])) for c in audit.graph.cycles),
-                      style="red")
+        cycles.append(", ".join(" → ".join(f"HOSV {h}" for h in (*c, c[0])) for c in listed), style="red")
+        more = len(audit.graph.cycles) - len(listed)
+        if more or audit.graph.cycles_truncated:
+            members = sorted({h for c in audit.graph.cycles for h in c})
+            count = f"{more}+" if audit.graph.cycles_truncated else str(more)
+            cycles.append(f" and {count} more, through {hosv_ids(members)} (all in --format json)", style="red")
     else:
         cycles = Text("no cycle: every wait points at nobody or at an HOSV that is not waiting for it in turn",
                       style="dim")
