@@ -42,7 +42,9 @@ class DecisionPhase(simpy.events.Event):
     """
 
     def __init__(self, env: simpy.Environment) -> None:
-        super().__init__(env)
+        # what Event.__init__ and Timeout.__init__ do, without the extra call: one is made per fired rule
+        self.env = env
+        self.callbacks: list = []
         self._ok = True
         self._value = None
         env.schedule(self, DECISION_PRIORITY)
