@@ -89,6 +89,8 @@ def sweep(
         spec = build_cli_spec(config, preset, methods, hosv, grid, set_, seeds, root_seed, name)
         if workers is not None:
             check_workers(workers)
+            if executor != "process" and not quiet:
+                err_console.print(f"note: --workers applies to --executor process; {executor} ignores it")
         if dry_run:
             _print_plan(preview(spec, db))
             return
@@ -151,10 +153,13 @@ def _print_report(report: SweepReport, rows: dict[str, dict[str, Any]]) -> None:
     console.print(
         f"{len(report.computed)} runs computed, {len(plan.reused)} reused, {len(report.failed)} failed "
         f"in {report.wall_time:.1f} s ({report.executor}"
-        + (f", {report.workers} workers)" if report.workers else ")"), highlight=False)
-    table = Table(title="results (mean over replicates)", title_justify="left")
-    names = list(plan.spec.grid)
-    for column in (*names, "runs", "converged", "iterations to converge", "learned steps", "fewest steps"):
+        + (f", {report.workers} worker{'s' if report.workers != 1 else ''})" if report.workers else ")"),
+        highlight=False)
+    table = Table(title="results: runs complete, converged, and means over converged replicates",
+                  title_justify="left")
+    for dotted in plan.spec.grid:
+        table.add_column(dotted.rsplit(".", 1)[-1], justify="right")  # 'method', not 'learning.method'
+    for column in ("runs", "converged", "iterations to converge", "learned steps", "fewest steps"):
         table.add_column(column, justify="right")
     for row in summary_rows(plan, rows):
         table.add_row(*(str(v) for v in row))

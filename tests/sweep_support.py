@@ -14,8 +14,9 @@ from sqlalchemy import create_engine, text
 
 from truss_des.sweep.grid import SweepSpec, build_spec
 
-# per-run columns that legitimately differ between two computations of the same run
-VOLATILE_RUN_COLUMNS = {"id", "sweep_id", "started_at", "finished_at", "wall_time"}
+# per-run columns that legitimately differ between two computations of the same run (others commit
+# while a test runs, so even the git commit can change between a sweep and its reference)
+VOLATILE_RUN_COLUMNS = {"id", "sweep_id", "started_at", "finished_at", "wall_time", "git_commit", "package_version"}
 TRACE_TABLES = ("iterations", "fired_rules", "deadlocks", "deadlock_waits", "rules")
 POSTGRES_URL = os.environ.get("TRUSS_DES_TEST_POSTGRES", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 

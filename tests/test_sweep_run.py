@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import sqlite3
+from pathlib import Path
 
 import pytest
 from sweep_support import assert_same_results, stored_runs, stored_trace, tiny_spec
@@ -111,3 +114,36 @@ def test_the_merged_database_passes_integrity_and_foreign_key_checks(tmp_path):
     with sqlite3.connect(db) as connection:
         assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         assert connection.execute("PRAGMA foreign_key_check").fetchall() == []
+
+
+def _pool_workers() -> list[int]:
+    """This process's spawned pool workers, from /proc."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == os.getpid() and b"spawn_main" in cmdline:
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc").exists(), reason="finds worker processes through /proc")
+def test_a_pool_worker_killed_mid_sweep_has_its_runs_redone_and_every_run_is_stored_once(tmp_path):
+    db = tmp_path / "lost.db"
+    spec = tiny_spec(max_iterations=30)
+    killed: list[int] = []
+
+    def kill_a_worker(run, outcome) -> None:  # noqa: ARG001 - on_result signature
+        if not killed:
+            victims = _pool_workers()
+            os.kill(victims[0], signal.SIGKILL)
+            killed.append(victims[0])
+
+    report = run_sweep(spec, str(db), workers=2, on_result=kill_a_worker)
+    assert killed and len(report.computed) == 8 and not report.failed
+    stored = stored_runs(db)
+    assert len(stored) == 8 and {row["status"] for row in stored.values()} == {"complete"}
+    assert_same_results(db, _reference(tmp_path, spec))

@@ -115,6 +115,9 @@ def choose_transport(executor: str, db: str) -> str:
     """How finished runs reach ``db`` for this executor (see :mod:`truss_des.sweep.worker`)."""
     if executor == "local" or not is_sqlite(db):
         return "direct"
+    if sqlite_path(db) is None:
+        raise ConfigError(f"--db {db}: an in-memory SQLite database lives in one process; "
+                          "use --executor local or a database file")
     return "bytes" if executor == "dask" else "file"
 
 
