@@ -107,11 +107,15 @@ def classify(waits: Sequence[HosvWait]) -> tuple[DeadlockKind, str]:
         )
     blocked = [w for w in waits if w.waiting_for == "passage"]
     if blocked:
-        first = blocked[0]
-        return DeadlockKind.BLOCKED, (
-            f"{_ids(blocked)} cannot get through {first.target}, full with "
-            f"{_ids([w for w in waits if w.hosv in first.blocked_by])}, since step {first.since}"
-        )
+        by_bay: dict[str, list[HosvWait]] = {}
+        for wait in blocked:
+            by_bay.setdefault(wait.target, []).append(wait)
+        clauses = [
+            f"{_ids(stuck)} cannot get through {bay}, full with "
+            f"{_ids([w for w in waits if w.hosv in stuck[0].blocked_by])}, since step {min(w.since for w in stuck)}"
+            for bay, stuck in by_bay.items()
+        ]
+        return DeadlockKind.BLOCKED, "; ".join(clauses)
     waiting = [w for w in waits if w.waiting_for]
     detail = "; ".join(f"HOSV {w.hosv} waits for {w.waiting_for} ({w.target}) since step {w.since}" for w in waiting)
     return DeadlockKind.OTHER, detail or "no HOSV is waiting"
