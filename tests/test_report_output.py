@@ -104,8 +104,8 @@ def test_fig9_has_two_panels_with_the_papers_axes_a_legend_and_a_cross_where_not
     assert steps.get_xlabel() == iterations.get_xlabel() == "number of HOSVs"
     assert steps.get_title().startswith("(i)") and iterations.get_title().startswith("(ii)")
     assert [t.get_text() for t in iterations.get_xticklabels()] == ["5", "8"]
-    legend = [t.get_text() for t in fig.legends[0].get_texts()]
-    assert legend[:2] == ["(a)", "(e)"] and figures.CROSS_LABEL in legend
+    assert [t.get_text() for t in steps.get_legend().get_texts()] == ["(a)", "(e)"]
+    assert figures.CROSS_LABEL in [t.get_text() for t in fig.legends[0].get_texts()]
     for ax in (steps, iterations):
         crosses = {line.get_gid() for line in ax.get_lines() if (line.get_gid() or "").startswith("cross-")}
         bars = {patch.get_gid() for patch in ax.patches if patch.get_gid()}

@@ -25,7 +25,7 @@ from matplotlib.patches import Patch
 
 from truss_des.config import METHODS
 
-COLORS = {"a": "#9e9e9e", "b": "#5f6b7a", "c": "#4c72b0", "d": "#dd8452", "e": "#55a868"}
+COLORS = {"a": "#8172b3", "b": "#937860", "c": "#4c72b0", "d": "#dd8452", "e": "#55a868"}
 CROSS_COLOR = "#c0392b"
 RC = {"svg.hashsalt": "truss-des", "svg.fonttype": "path", "font.size": 9, "axes.titlesize": 10,
       "figure.dpi": 100, "savefig.dpi": 150}
@@ -33,7 +33,8 @@ METADATA = {"svg": {"Date": None}, "png": {"Software": None}}
 STEPS_LABEL = "steps after learning"
 ITERATIONS_LABEL = "iterations until learning"
 HOSV_LABEL = "number of HOSVs"
-CROSS_LABEL = "× no run converged (never got out of deadlock)"
+CROSS_LABEL = "no run converged (never got out of deadlock)"
+RUNS_LABEL = "one run (bar: mean ± std over converged runs; k/n: runs converged)"
 
 
 def _methods(table: pd.DataFrame) -> list[str]:
@@ -58,17 +59,21 @@ def _bar_panel(ax, table: pd.DataFrame, runs: pd.DataFrame | None, mean: str, st
             if int(row.converged) == 0:
                 ax.plot([x], [0.04], marker="x", markersize=8, mew=2.2, color=CROSS_COLOR, transform=cross_at,
                         linestyle="none", gid=f"cross-{method}-{hosv}")
+                ax.text(x, 0.075, method, transform=cross_at, ha="center", va="bottom", fontsize=6,
+                        color=COLORS[method])
                 continue
             err = None if pd.isna(row[std]) else [row[std]]
             ax.bar([x], [row[mean]], width=width * 0.92, color=COLORS[method], yerr=err, capsize=2,
                    error_kw={"elinewidth": 0.8, "ecolor": "#333333"}, gid=f"bar-{method}-{hosv}")
+            top = float(row[mean]) + (0.0 if err is None else float(row[std]))
             if runs is not None:
                 values = runs[(runs["method"] == method) & (runs["hosv"] == hosv) & runs["converged"].astype(bool)]
                 ys = sorted(float(v) for v in values[per_run])
                 ax.plot([x] * len(ys), ys, marker="o", markersize=2.2, color="#222222", linestyle="none",
                         alpha=0.7)
+                top = max([top, *ys])
             if int(row.converged) < int(row.runs):
-                ax.annotate(f"{int(row.converged)}/{int(row.runs)}", (x, row[mean]), xytext=(0, 3),
+                ax.annotate(f"{int(row.converged)}/{int(row.runs)}", (x, top), xytext=(0, 2),
                             textcoords="offset points", ha="center", va="bottom", fontsize=6)
     ax.set_xticks(range(len(sizes)), [str(s) for s in sizes])
     ax.set_xlim(-0.6, len(sizes) - 0.4)
@@ -96,14 +101,17 @@ def _fig9(table: pd.DataFrame, runs: pd.DataFrame | None, title: str | None) -> 
         ax_iters.set_ylim(0, budget * 1.08)
     ax_steps.set_title("(i) Solution: steps after learning")
     ax_iters.set_title("(ii) Computational cost: iterations until learning")
-    handles = [Patch(facecolor=COLORS[m], label=f"({m})") for m in _methods(table)]
-    handles.append(Line2D([], [], marker="x", color=CROSS_COLOR, mew=2.2, linestyle="none", label=CROSS_LABEL))
+    low, high = ax_steps.get_ylim()
+    ax_steps.set_ylim(0, max(high, 1.0) * 1.18)  # room for the method legend above the bars
+    methods = [Patch(facecolor=COLORS[m], label=f"({m})") for m in _methods(table)]
+    ax_steps.legend(handles=methods, loc="upper center", ncol=len(methods) or 1, frameon=False,
+                    title="method (Fig. 3)", title_fontsize=8)
+    marks = [Line2D([], [], marker="x", color=CROSS_COLOR, mew=2.2, linestyle="none", label=CROSS_LABEL),
+             Line2D([], [], marker="o", markersize=2.2, color="#222222", linestyle="none", label=RUNS_LABEL)]
     if budget:
-        handles.append(Line2D([], [], color="#555555", linestyle="--", linewidth=0.8,
-                              label=f"iteration budget ({budget})"))
-    handles.append(Line2D([], [], marker="o", markersize=2.2, color="#222222", linestyle="none",
-                          label="converged runs (bar: mean ± std; k/n: runs converged)"))
-    fig.legend(handles=handles, loc="outside lower center", ncol=3, frameon=False)
+        marks.append(Line2D([], [], color="#555555", linestyle="--", linewidth=0.8,
+                            label=f"iteration budget ({budget})"))
+    fig.legend(handles=marks, loc="outside lower center", ncol=2, frameon=False, fontsize=8)
     if title:
         fig.suptitle(title)
     return fig
@@ -111,16 +119,21 @@ def _fig9(table: pd.DataFrame, runs: pd.DataFrame | None, title: str | None) -> 
 
 def curves(runs: pd.DataFrame, iterations: pd.DataFrame, window: int = 25) -> pd.DataFrame:
     """Per method x HOSVs x iteration: mean steps of completed iterations and deadlock rate, over the
-    runs still learning at that iteration, then a trailing moving average over ``window`` iterations."""
+    runs still learning at that iteration, then a trailing moving average over ``window`` iterations.
+
+    Runs stop when they converge, so late iterations would average ever fewer runs: a curve is cut
+    at the first iteration at which fewer than half of its runs are still learning."""
     keyed = iterations.merge(runs[["id", "method", "hosv"]], left_on="run_id", right_on="id", how="inner")
     keyed = keyed.assign(deadlock=(keyed["outcome"] == "deadlock").astype(float),
                          done_steps=keyed["steps"].where(keyed["outcome"] == "complete"))
     grouped = keyed.groupby(["method", "hosv", "number"], sort=True).agg(
         steps=("done_steps", "mean"), deadlock_rate=("deadlock", "mean"), runs=("run_id", "nunique"))
     grouped = grouped.reset_index()
+    sizes = runs.groupby(["method", "hosv"])["id"].nunique()
     parts = []
-    for _, part in grouped.groupby(["method", "hosv"], sort=True):
+    for key, part in grouped.groupby(["method", "hosv"], sort=True):
         part = part.sort_values("number")
+        part = part[2 * part["runs"] >= sizes[key]]  # at least half of the runs still learning
         parts.append(part.assign(
             steps_ma=part["steps"].rolling(window, min_periods=1).mean(),
             deadlock_rate_ma=part["deadlock_rate"].rolling(window, min_periods=1).mean()))
@@ -155,7 +168,8 @@ def _learning_curves(data: pd.DataFrame, window: int) -> Figure:
     axes[1][0].set_ylabel(f"deadlock rate\n(moving average of {window})")
     handles = [Line2D([], [], color=COLORS[m], label=f"({m})") for m in methods]
     fig.legend(handles=handles, loc="outside lower center", ncol=len(methods) or 1, frameon=False)
-    fig.suptitle("Learning curves: mean over the runs still learning at each iteration")
+    fig.suptitle("Learning curves: mean over the runs still learning at each iteration "
+                 "(drawn while at least half of them are)")
     return fig
 
 

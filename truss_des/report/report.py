@@ -109,6 +109,17 @@ def context_text(selection: Selection) -> str:
     return "\n".join(lines)
 
 
+def figure_title(selection: Selection) -> str:
+    """Which runs and which convergence criterion the figure shows."""
+    base = selection.base
+    window, tolerance = base.get("convergence.window"), base.get("convergence.tolerance")
+    criterion = (f"{window} consecutive completed iterations with identical steps" if not tolerance
+                 else f"{window} consecutive completed iterations within {100 * float(tolerance):g} %")
+    name = f"sweep {selection.sweep_name!r}" if selection.sweep_name else "stored runs"
+    return (f"Fig. 9 rerun: {name}, {len(selection.runs)} runs\n"
+            f"converged = {criterion}, budget {base.get('convergence.max_iterations')} iterations")
+
+
 def _sweep_json(selection: Selection) -> str:
     data = {"sweep_id": selection.sweep_id, "name": selection.sweep_name, "spec": selection.spec,
             "where": selection.where, "shared_configuration": selection.base,
@@ -132,7 +143,7 @@ def write_report(url: str | Path | URL, out: str | Path, *, sweep_id: int | None
     results = claim_checks.evaluate(table)
     context = context_text(selection)
     files: list[Path] = []
-    title = f"Fig. 9 reproduced: {selection.sweep_name or 'runs'} ({len(selection.runs)} runs)"
+    title = figure_title(selection)
     try:
         files += figures.save(figures.fig9(table, selection.runs, title), out / "fig9")
         data = figures.curves(selection.runs, selection.iterations, curve_window)
