@@ -8,6 +8,7 @@ from collections.abc import Iterator
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from truss_des.errors import EXIT_DATABASE, EXIT_INTERRUPTED, EXIT_USAGE, ConfigError, StoreError
 
@@ -18,7 +19,8 @@ DEFAULT_DB = "truss-des.db"
 
 
 def fail(message: str, code: int) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    # escape: messages quote user input and commands such as pip install 'truss-des[postgres]'
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     return typer.Exit(code)
 
 

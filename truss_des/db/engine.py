@@ -140,9 +140,20 @@ def _sqlite_pool(url: URL):
     return StaticPool if (url.database or ":memory:") == ":memory:" else NullPool
 
 
+# DBAPI module -> the distribution that provides it, for the "not installed" message
+DRIVER_PACKAGES = {"MySQLdb": "mysqlclient", "pymysql": "PyMySQL", "mysql": "mysql-connector-python",
+                   "mariadb": "mariadb", "psycopg2": "psycopg2-binary", "pg8000": "pg8000", "asyncpg": "asyncpg",
+                   "pyodbc": "pyodbc", "pymssql": "pymssql", "oracledb": "oracledb", "cx_Oracle": "cx_Oracle"}
+
+
 def missing_driver(url: URL, exc: BaseException) -> str:
-    if url.get_backend_name() == "postgresql":
+    if url.get_backend_name() == "postgresql" and url.get_driver_name() == "psycopg":
         return f"the PostgreSQL driver for {shown(url)} is not installed: {POSTGRES_EXTRA}"
+    module = (getattr(exc, "name", None) or "").split(".")[0]
+    if module:
+        package = DRIVER_PACKAGES.get(module, module)
+        return (f"the database driver for {shown(url)} is not installed (no Python module {module!r}): "
+                f"pip install {package} (SQLite needs nothing; for PostgreSQL: {POSTGRES_EXTRA})")
     return f"the database driver for {shown(url)} is not installed ({exc})"
 
 
