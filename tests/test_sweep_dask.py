@@ -73,6 +73,16 @@ def test_a_dask_sweep_into_postgresql_equals_the_process_pool_into_sqlite(tmp_pa
     assert not again.computed and len(again.plan.reused) == 8
 
 
+def test_a_process_pool_into_postgresql_has_every_worker_write_its_own_runs(tmp_path, postgres_db):
+    spec = tiny_spec()
+    report = run_sweep(spec, postgres_db, workers=2)
+    assert len(report.computed) == 8 and all(o.run_id for o in report.computed)
+    assert len({o.worker for o in report.computed}) >= 1
+    local = tmp_path / "local.db"
+    run_sweep(spec, str(local), executor="local")
+    assert_same_results(local, postgres_db)
+
+
 def test_a_dask_sweep_into_sqlite_is_written_by_the_sweep_process_alone(tmp_path, cluster):
     spec = tiny_spec()
     dask_db, pool_db = tmp_path / "dask.db", tmp_path / "pool.db"

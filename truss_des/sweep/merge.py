@@ -63,6 +63,7 @@ def merge_run(main_db: Path, part: Path, run_id: int) -> int:
     """Copy the single run stored in ``part`` into ``main_db`` as run ``run_id``; return rows copied."""
     connection = sqlite3.connect(str(main_db), timeout=BUSY_TIMEOUT_S, isolation_level=None)
     try:
+        connection.execute("PRAGMA synchronous = NORMAL")  # the store's own policy: WAL, no fsync per commit
         connection.execute("ATTACH DATABASE ? AS part", (str(part),))
         connection.execute("BEGIN IMMEDIATE")
         try:

@@ -111,6 +111,17 @@ def preview(spec: SweepSpec, db: str) -> Plan:
         return plan(spec, store)
 
 
+def longest_first(runs: list[PlannedRun]) -> list[PlannedRun]:
+    """Submission order: the likely longest runs first, so the sweep does not end on one worker
+    finishing a big run while the others idle. Only the tail changes — a run's result does not
+    depend on when or where it runs. The estimate is team size x iteration budget x step cap."""
+    def cost(run: PlannedRun) -> int:
+        config = run.config
+        return config.hosv * config.convergence.max_iterations * config.iteration.max_steps
+
+    return sorted(runs, key=cost, reverse=True)
+
+
 def choose_transport(executor: str, db: str) -> str:
     """How finished runs reach ``db`` for this executor (see :mod:`truss_des.sweep.worker`)."""
     if executor == "local" or not is_sqlite(db):
@@ -152,7 +163,7 @@ def run_sweep(
             on_plan(the_plan)
         by_key = {run.key: run for run in the_plan.todo}
         tasks = [RunTask(run.key, run.config, sweep_id, mode, db if mode == "direct" else None, scratch)
-                 for run in the_plan.todo]
+                 for run in longest_first(the_plan.todo)]
         deliver = _Delivery(store, db, sweep_id, by_key, Path(scratch))
         fn = partial(compute, store=store) if executor == "local" else compute
         try:
