@@ -29,6 +29,9 @@ from truss_des.errors import StoreError
 ALLOWED_FIRST_WORDS = ("select", "with", "values", "explain", "pragma")
 DEFAULT_TIMEOUT = 30.0
 DEFAULT_MAX_ROWS = 100_000
+# the longest string or blob a query may build: randomblob(10**9) would allocate a gigabyte in one
+# uninterruptible call, out of reach of the time limit; stored values are far below this
+MAX_VALUE_BYTES = 64 * 1024 * 1024
 # PRAGMAs that only report, even when given an argument (a table or index name)
 READ_PRAGMAS = {"table_info", "table_xinfo", "index_list", "index_info", "index_xinfo", "foreign_key_list",
                 "table_list", "function_list", "pragma_list", "collation_list", "compile_options",
@@ -123,6 +126,8 @@ def readonly_sqlite(url: URL, timeout: float | None = None) -> tuple[sqlite3.Con
         connection = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False)
         connection.execute("PRAGMA query_only = ON")
         connection.set_authorizer(_authorizer)
+        if hasattr(connection, "setlimit"):  # Python >= 3.11
+            connection.setlimit(sqlite3.SQLITE_LIMIT_LENGTH, MAX_VALUE_BYTES)
     except sqlite3.Error as exc:
         raise translate(exc, url, "opening") from None
 
@@ -155,6 +160,8 @@ def _sqlite_failure(exc: sqlite3.Error, url: URL, timeout: float) -> StoreError:
     message = str(exc)
     if "interrupted" in message.lower():
         return QueryError(f"query stopped after its time limit of {timeout:g} s (raise it with --timeout)")
+    if "too big" in message.lower():
+        return QueryError(f"query failed: {message} (a query's values are limited to {MAX_VALUE_BYTES // 2**20} MiB)")
     if "not authorized" in message.lower() or "readonly" in message.lower():
         return QueryError(f"refused: the query connection is read-only ({message})")
     if "no such" in message.lower() or "syntax error" in message.lower() or "binding" in message.lower() \
