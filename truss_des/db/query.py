@@ -92,14 +92,14 @@ def check_statement(sql: str) -> str:
 def run_query(target: str | Path | URL, sql: str, params: dict[str, Any] | None = None, *,
               timeout: float = DEFAULT_TIMEOUT, max_rows: int = DEFAULT_MAX_ROWS) -> QueryResult:
     """Run one read-only statement with named parameters (``:name``) under a time limit."""
-    check_statement(sql)
+    first = check_statement(sql)
     if timeout <= 0:
         raise QueryError("--timeout must be a positive number of seconds")
     url = resolve_url(target)
     params = dict(params or {})
     if is_sqlite(url):
         return _sqlite_query(url, sql, params, timeout, max_rows)
-    return _server_query(url, sql, params, timeout, max_rows)
+    return _server_query(url, sql, params, timeout, max_rows, stream=first != "explain")
 
 
 # -- SQLite ----------------------------------------------------------------------------------------
@@ -172,7 +172,8 @@ def _sqlite_failure(exc: sqlite3.Error, url: URL, timeout: float) -> StoreError:
 
 # -- PostgreSQL and other servers ------------------------------------------------------------------
 
-def _server_query(url: URL, sql: str, params: dict[str, Any], timeout: float, max_rows: int) -> QueryResult:
+def _server_query(url: URL, sql: str, params: dict[str, Any], timeout: float, max_rows: int, *,
+                  stream: bool = True) -> QueryResult:
     engine = make_engine(url)
     try:
         with engine.connect() as connection:
@@ -182,7 +183,9 @@ def _server_query(url: URL, sql: str, params: dict[str, Any], timeout: float, ma
                     connection.exec_driver_sql(f"SET LOCAL statement_timeout = {max(1, int(timeout * 1000))}")
                 else:  # pragma: no cover - only PostgreSQL is supported and tested as a server
                     raise QueryError(f"read-only queries are supported on SQLite and PostgreSQL, not {url.get_backend_name()}")
-                result = connection.execute(text(sql), params)
+                # a server-side cursor: only the rows printed are fetched, not the whole result
+                # (PostgreSQL cannot DECLARE a cursor for EXPLAIN, whose output is small anyway)
+                result = connection.execution_options(stream_results=stream).execute(text(sql), params)
                 columns = list(result.keys()) if result.returns_rows else []
                 rows = [tuple(row) for row in result.fetchmany(max_rows + 1)] if result.returns_rows else []
                 return QueryResult(columns, rows[:max_rows], len(rows) > max_rows)
@@ -201,7 +204,7 @@ def _server_failure(exc: BaseException, url: URL, timeout: float) -> StoreError:
     lowered = message.lower()
     if "statement timeout" in lowered or "canceling statement" in lowered:
         return QueryError(f"query stopped after its time limit of {timeout:g} s (raise it with --timeout)")
-    if "read-only transaction" in lowered or "read only" in lowered:
+    if "read-only transaction" in lowered or "read only" in lowered or "data-modifying" in lowered:
         return QueryError(f"refused: the query connection is read-only ({message})")
     if "multiple commands" in lowered:
         return QueryError("only one SQL statement is allowed per query")
