@@ -73,8 +73,20 @@ def upgrade(connection: Connection, revision: str = "head") -> None:
         connection.commit()
 
 
+SCHEMA_LOCK = 0x7472757373  # PostgreSQL advisory lock key ("truss") serialising schema creation
+
+
+def lock_schema(connection: Connection) -> None:
+    """On PostgreSQL, wait for any other process creating or upgrading the schema (the lock lasts until
+    this transaction ends): concurrent CREATE TABLEs in one schema otherwise fail on pg_type's unique
+    index. SQLite needs nothing: its migration transaction already holds the write lock."""
+    if connection.dialect.name == "postgresql":
+        connection.exec_driver_sql(f"SELECT pg_advisory_xact_lock({SCHEMA_LOCK})")
+
+
 def ensure_current(connection: Connection, shown_url: str) -> None:
     """Create a new database at head; accept head; refuse anything else with the fix in the message."""
+    lock_schema(connection)
     found = state(connection)
     if found == "head":
         return
@@ -96,6 +108,7 @@ def ensure_current(connection: Connection, shown_url: str) -> None:
 
 def upgrade_database(connection: Connection, shown_url: str) -> tuple[str | None, str]:
     """``truss-des db upgrade``: migrate an older or new database to head; refuse newer or foreign ones."""
+    lock_schema(connection)
     found = state(connection)
     before = current(connection)
     if found in ("new", "foreign"):
