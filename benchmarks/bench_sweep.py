@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import pickle
+import resource
 import shutil
 import tempfile
 import time
@@ -38,10 +39,24 @@ def sample_spec():
     return build_spec(data, seeds=2, name="paper-sample-20")
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the pool's workers, once shut down)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def timed_sweep(spec, folder: Path, label: str, **options) -> tuple[float, int]:
+    """Run a sweep into a fresh file; print how many cores it actually got (CPU time / wall time).
+
+    On a machine shared with other work a 2-worker sweep may get far less than 2 cores; the
+    cores-used figure tells a slow machine from a slow sweep.
+    """
     db = folder / f"{label}.db"
+    cpu = cpu_seconds()
     report = run_sweep(spec, str(db), **options)
+    cpu = cpu_seconds() - cpu
     assert not report.failed, [o.error for o in report.failed]
+    print(f"  [{label}: {report.wall_time:.1f} s wall, {cpu:.1f} s CPU = {cpu / report.wall_time:.2f} cores used]")
     return report.wall_time, db.stat().st_size
 
 
