@@ -208,9 +208,12 @@ BUG_NEGATIVE_PATIENCE = {
 }
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason="model bug found by Hypothesis, reported: in "
-                   "decision-point mode an HOSV that keeps waiting past the period without choosing 'stay' "
-                   "later waits with patience period - (now - wait_since) < 0 (hosv.py, life_at_decision_points)")
 def test_decision_point_wait_past_the_period_does_not_crash():
-    """A valid decision-point configuration runs an iteration without a SimPy 'Negative delay' error."""
-    LearningRun(build_config(BUG_NEGATIVE_PATIENCE)).step()
+    """A decision-point HOSV whose wait outlasts the period through refused actions is a deadlock, not a crash.
+
+    Found by Hypothesis: it used to wait again with patience period - (now - wait_since) < 0.
+    """
+    record = LearningRun(build_config(BUG_NEGATIVE_PATIENCE)).step()
+    assert record.outcome.value == "deadlock"
+    detector = record.deadlock.waits[record.deadlock.detected_by]
+    assert (detector.waiting_for, detector.since, record.deadlock.time) == ("connection", 1, 2)

@@ -255,8 +255,13 @@ class Hosv:
 
     def life_at_decision_points(self):
         """Decision-point mode: a rule fires at the JEM, on arrival, and when a wait ends."""
-        env, world = self.env, self.world
+        env, world, period = self.env, self.world, self.period
         while not world.end.triggered:
+            wait = self.wait_since
+            if wait is not None and env.now - wait >= period:
+                # a wait can outlast the period without a 'stay' (refused actions take a step each)
+                world.declare_deadlock(self)
+                return
             yield DecisionPhase(env)
             action, performed = self._fire()
             if self._travelling(action, performed):
