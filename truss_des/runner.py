@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 from truss_des.config import Config
@@ -51,23 +51,30 @@ def execute(
     run = LearningRun(config)
     run_id = sink.begin_run(config, sweep_id=sweep_id, run_key=run_key) if sink is not None else None
     fired = 0
+    stored = 0  # iterations handed to the sink: an unfinished run's summary counts only those
     try:
         for record in run:
             fired += record.fired_count
             if sink is not None:
                 sink.add_iteration(run_id, record)
+            stored = record.number
             if on_iteration is not None:
                 on_iteration(record, run)
     except KeyboardInterrupt:
         if sink is not None:
-            sink.finish_run(run_id, run.summary(), "interrupted", time.perf_counter() - started)
+            sink.finish_run(run_id, _partial(run, stored), "interrupted", time.perf_counter() - started)
         raise
     except BaseException:
         if sink is not None:
-            sink.finish_run(run_id, run.summary(), "failed", time.perf_counter() - started)
+            sink.finish_run(run_id, _partial(run, stored), "failed", time.perf_counter() - started)
         raise
     summary = run.summary()
     wall = time.perf_counter() - started
     if sink is not None:
         sink.finish_run(run_id, summary, "complete", wall)
     return RunResult(run_id, summary, wall, fired)
+
+
+def _partial(run: LearningRun, stored: int) -> RunSummary:
+    """The summary of a run cut short: ``iterations`` is what was stored, not the iteration in progress."""
+    return replace(run.summary(), iterations=stored)
