@@ -19,7 +19,9 @@ server database (PostgreSQL) every worker opens its own store and writes its own
 
 from __future__ import annotations
 
+import contextlib
 import shutil
+import sqlite3
 import tempfile
 import time
 from collections.abc import Callable
@@ -182,6 +184,7 @@ def run_sweep(
                     break
         except KeyboardInterrupt:
             pool.abort()
+            deliver.salvage([task.key for task in tasks if task.key not in report.outcomes])
             raise
     report.wall_time = time.perf_counter() - started
     return report
@@ -209,6 +212,30 @@ class _Delivery:
             self.store.finish_run(run_id, result.summary, result.status, result.wall_time)
             return _with_run(result, run_id)
         return result
+
+    def salvage(self, keys: list[str]) -> None:
+        """After an interruption: store the runs the stopped workers left in their files (marked
+        ``interrupted`` by them), and mark ``interrupted`` any run of ``keys`` still ``running`` (its
+        worker was killed, or its delivery was cut short), so the database says which runs were cut
+        short; the next sweep redoes them. Best effort: nothing here may mask the interruption."""
+        if self.main is None:
+            return
+        for key in keys:
+            for part in sorted(self.scratch.glob(f"run-{key}-*.db")):
+                try:
+                    with contextlib.closing(sqlite3.connect(f"file:{part}?mode=ro", uri=True)) as probe:
+                        if probe.execute("SELECT count(*) FROM runs").fetchone()[0] != 1:
+                            continue  # the worker was stopped before it began the run
+                    task = RunTask(key, self.runs[key].config, self.sweep_id, "file")
+                    self._merge(task, RunOutcome(key, "interrupted", None, 0.0, 0, 0, part=str(part)), task.config)
+                except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
+                    continue
+        try:
+            with contextlib.closing(sqlite3.connect(self.main, timeout=60)) as main, main:
+                main.executemany("UPDATE runs SET status = 'interrupted' WHERE run_key = ? AND status = 'running'",
+                                 [(key,) for key in keys])
+        except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
+            pass
 
     def _merge(self, task: RunTask, result: RunOutcome, config) -> RunOutcome:
         part = Path(result.part) if result.part is not None else self.scratch / f"received-{task.key}.db"

@@ -87,14 +87,28 @@ class _Collector:
         pass
 
 
-_state = {"in_task": False, "template": None}
+_state = {"in_task": False, "template": None, "stop": False}
 
 
 def _on_sigterm(signum, frame):  # noqa: ARG001 - signal handler signature
-    """Inside a run: unwind through ``execute`` so the run is marked interrupted; otherwise just go."""
+    """Inside a run: unwind through ``execute`` so the run is marked interrupted; otherwise just go.
+
+    Only the first SIGTERM unwinds: the pool terminates the remaining workers once one has exited, and a
+    second KeyboardInterrupt would cut short the first one's cleanup (marking the run, closing its file).
+    """
     if _state["in_task"]:
+        if _state["stop"]:
+            return
+        _state["stop"] = True
         raise KeyboardInterrupt
     os._exit(EXIT_INTERRUPTED)
+
+
+def _stop_requested(record, run) -> None:  # noqa: ARG001 - execute's on_iteration signature
+    """Raise again at the next iteration if SIGTERM's KeyboardInterrupt landed where Python swallows it
+    (a finaliser closing a connection prints "Exception ignored" and carries on)."""
+    if _state["stop"]:
+        raise KeyboardInterrupt
 
 
 def init_worker() -> None:
@@ -190,6 +204,10 @@ def _run_into_file(task: RunTask, folder: Path, keep: bool) -> RunOutcome:
     try:
         with open_store(str(part)) as own:  # the main database's sweep row is not in this file
             outcome = _run(task, own, sweep_id=None)
+    except KeyboardInterrupt:
+        if not keep:
+            part.unlink(missing_ok=True)
+        raise  # kept: the file holds the run marked 'interrupted'; the sweep process stores it (sweep.py)
     except BaseException:
         part.unlink(missing_ok=True)
         raise
@@ -211,7 +229,7 @@ def _run(task: RunTask, sink, sweep_id: int | None | str = "task") -> RunOutcome
     started = time.perf_counter()
     sweep = task.sweep_id if sweep_id == "task" else sweep_id
     try:
-        result = execute(task.config, sink, sweep_id=sweep, run_key=task.key)
+        result = execute(task.config, sink, _stop_requested, sweep_id=sweep, run_key=task.key)
     except Exception:  # noqa: BLE001 - any model error becomes this run's 'failed' outcome
         return RunOutcome(task.key, "failed", None, time.perf_counter() - started, 0, 0,
                           error=traceback.format_exc(limit=8), worker=_worker_name())
