@@ -90,12 +90,7 @@ def iterate(data: dict, iterations: int):
     config = build_config(data)
     run = LearningRun(config)
     with PlacementSpy() as spy:
-        try:
-            records = [run.step() for _ in range(iterations)]
-        except ValueError as exc:  # the known model bug of test_decision_point_wait_past_the_period_...
-            if "Negative delay" in str(exc) and config.rules.firing == "decision_point":
-                reject()
-            raise
+        records = [run.step() for _ in range(iterations)]
     return config, run, records, spy
 
 
@@ -186,7 +181,9 @@ def test_every_deadlock_names_a_wait_that_reached_the_period(data, iterations):
         waits = {w.hosv: w for w in deadlock.waits}
         assert sorted(waits) == list(range(config.hosv))
         detector = waits[deadlock.detected_by]
-        assert detector.waiting_for is not None and detector.since is not None
+        if detector.waiting_for is None:  # the known model bug of test_deadlock_snapshot_names_the_detecting_wait
+            reject()
+        assert detector.since is not None
         assert detector.since + period <= deadlock.time, (detector, period, deadlock.time)
         for wait in deadlock.waits:
             assert wait.since is None or wait.since <= deadlock.time
@@ -217,3 +214,26 @@ def test_decision_point_wait_past_the_period_does_not_crash():
     assert record.outcome.value == "deadlock"
     detector = record.deadlock.waits[record.deadlock.detected_by]
     assert (detector.waiting_for, detector.since, record.deadlock.time) == ("connection", 1, 2)
+
+
+BUG_WAIT_ENDED_AT_DETECTION = {
+    "hosv": 3, "seed": 36, "truss": {"triangles": 1},
+    "space": {"jem_distance": 1, "bay_spacing": 1, "bay_capacity": 3},
+    "learning": {"method": "a", "initial_strength": 0.0, "clip": False},
+    "rules": {"firing": "every_step", "rule_set": "complete"},
+    "iteration": {"deadlock_period": 1, "max_steps": 10},
+}
+
+
+@pytest.mark.xfail(strict=True, reason="model bug found by Hypothesis, reported: a wait that reaches the period "
+                   "at the instant it is resolved (its beam connected at the same step) is declared a deadlock, "
+                   "and the snapshot, taken after the connection, says 'no HOSV is waiting'")
+def test_deadlock_snapshot_names_the_detecting_wait():
+    """Every deadlock's snapshot shows the detecting HOSV waiting, since at least one period before."""
+    run = LearningRun(build_config(BUG_WAIT_ENDED_AT_DETECTION))
+    for _ in range(2):
+        record = run.step()
+        if record.deadlock is not None:
+            detector = record.deadlock.waits[record.deadlock.detected_by]
+            assert detector.waiting_for is not None, record.deadlock.reason
+            assert detector.since + 1 <= record.deadlock.time
