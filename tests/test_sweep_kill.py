@@ -75,7 +75,9 @@ def start_and_kill(config: Path, db: Path, after_complete: int, sig: int, deadli
     workers = children(process.pid)
     if process.poll() is None:
         process.send_signal(sig)
-    process.wait(30)
+    _, stderr = process.communicate(timeout=30)
+    if process.returncode not in (130, -signal.SIGKILL):
+        print(stderr.decode(errors="replace"))  # shown by pytest when the test fails
     return process.returncode, workers
 
 

@@ -70,7 +70,8 @@ def merge_run(main_db: Path, part: Path, run_id: int) -> int:
             copied = _copy(connection, run_id)
             connection.execute("COMMIT")
         except BaseException:
-            connection.execute("ROLLBACK")
+            if connection.in_transaction:  # an interrupt may land after COMMIT or before BEGIN took effect
+                connection.execute("ROLLBACK")
             raise
         connection.execute("DETACH DATABASE part")
         return copied
