@@ -22,6 +22,7 @@ swallowed.
 from __future__ import annotations
 
 import atexit
+import multiprocessing
 import os
 import shutil
 import signal
@@ -128,6 +129,11 @@ def init_worker() -> None:
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
         except OSError:  # pragma: no cover - no libc: orphans then stop when they next talk to the pool
             pass
+        # the sweep process may have died before the line above: then no signal will ever come, and an
+        # orphan would wait on the task queue forever (seen with kill -9 during the pool's start-up)
+        parent = multiprocessing.parent_process()
+        if parent is not None and os.getppid() != parent.pid:
+            os._exit(EXIT_INTERRUPTED)
 
 
 def _template() -> Path:
