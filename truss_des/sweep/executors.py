@@ -12,6 +12,7 @@ task itself (``distributed.scheduler.allowed-failures``), so there it surfaces o
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -117,8 +118,9 @@ class ProcessExecutor:
             return
         processes = list(getattr(pool, "_processes", {}).values())  # no public API before Python 3.14
         for process in processes:
-            if process.is_alive():
-                os.kill(process.pid, signal.SIGTERM)
+            with contextlib.suppress(ProcessLookupError):  # it may exit between the check and the signal
+                if process.is_alive():
+                    os.kill(process.pid, signal.SIGTERM)
         deadline = time.monotonic() + 10
         for process in processes:
             process.join(max(0.0, deadline - time.monotonic()))
