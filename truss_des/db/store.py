@@ -23,7 +23,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import URL, Connection, Engine, delete, insert, select, update
+from sqlalchemy import URL, Connection, Engine, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
 from truss_des.config import Config
@@ -206,6 +206,9 @@ class RunStore:
             values.update(summary_columns(summary))
         with self._transaction("finishing a run in") as conn:
             self._writer.write(conn)
+            if status != "complete":  # cut short: count what is stored, wherever the interruption landed
+                values["iterations"] = conn.scalar(
+                    select(func.count()).select_from(Iteration).where(Iteration.run_id == run_id))
             conn.execute(update(Run).where(Run.id == run_id).values(**values))
             if summary is not None and summary.rules:
                 conn.execute(delete(RuleStrength).where(RuleStrength.run_id == run_id))
