@@ -67,6 +67,29 @@ def load() -> str:
         return "n/a"
 
 
+def _busy(_: int = 0) -> float:
+    started = time.perf_counter()
+    count = 0
+    while count < 20_000_000:
+        count += 1
+    return time.perf_counter() - started
+
+
+def ceiling(workers: int) -> float:
+    """The speed-up ``workers`` independent CPU-bound processes get on this machine right now.
+
+    The issue measured 1.83-1.92x for two on an idle machine; on a machine other work is using, this
+    is the honest yardstick for the sweep's own speed-up.
+    """
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        pool.map(_busy, range(workers))  # start-up, imports
+        alone = pool.apply(_busy)
+        together = pool.map(_busy, range(workers))
+    return workers * alone / max(together)
+
+
 def transports(folder: Path) -> None:
     """One large run (method e, 10 HOSVs): what each transport costs the worker and the sweep process."""
     config = build_config({"hosv": 10, "learning": {"method": "e"}})
@@ -123,8 +146,11 @@ def main() -> None:
         many, size = timed_sweep(spec, folder, "many", workers=args.workers)
         speedup = one / many
         verdict = "meets" if speedup >= TARGET_SPEEDUP else "MISSES"
+        limit = ceiling(args.workers)
         print(f"paper sample (20 runs): 1 worker {one:.1f} s, {args.workers} workers {many:.1f} s, "
               f"speed-up {speedup:.2f}x ({verdict} the {TARGET_SPEEDUP}x target); database {size / 1e6:.0f} MB")
+        print(f"machine ceiling now: {args.workers} independent busy loops reach {limit:.2f}x; "
+              f"the sweep reached {speedup / limit:.0%} of it")
         print(f"projected full paper preset (150 runs): {one * 150 / 20 / 60:.1f} min with 1 worker, "
               f"{many * 150 / 20 / 60:.1f} min with {args.workers}; database ~{size * 150 / 20 / 1e6:.0f} MB")
         print(f"load average after: {load()}")
