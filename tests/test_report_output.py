@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -170,16 +171,27 @@ def test_cli_output_path_that_is_a_file_exits_2(stored, tmp_path):
     assert result.exit_code == 2 and "is a file" in result.output
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root ignores directory permissions")
 def test_cli_unwritable_output_directory_exits_2(stored, tmp_path):
+    """An output directory that cannot be created gives exit 2 and a message, not a traceback.
+
+    Root ignores permission bits, so as root the directory is a read-only tmpfs mount instead.
+    """
     locked = tmp_path / "locked"
     locked.mkdir()
-    locked.chmod(0o500)
+    as_root = os.geteuid() == 0
+    if as_root:
+        subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(locked)], check=True)
+    else:
+        locked.chmod(0o500)
     try:
         result = runner.invoke(app, ["report", "--db", str(stored), "--out", str(locked / "sub")])
     finally:
-        locked.chmod(0o700)
+        if as_root:
+            subprocess.run(["umount", str(locked)], check=True)
+        else:
+            locked.chmod(0o700)
     assert result.exit_code == 2 and "output directory" in result.output
+    assert "Traceback" not in result.output
 
 
 def test_a_database_with_several_sweeps_needs_sweep_and_mixed_configurations_need_where(stored, tmp_path):
