@@ -168,6 +168,9 @@ def translate(exc: BaseException, url: URL, doing: str) -> StoreError:
     where = shown(url)
     if "file is not a database" in lowered:
         return StoreError(f"{where} is not a SQLite database ({message}); give another --db file")
+    if "disk is full" in lowered or "no space left" in lowered:
+        return StoreError(f"the disk holding {where} is full ({message}) while {doing} it; the transaction was "
+                          "rolled back and the database is intact: free some space and run the command again")
     if "malformed" in lowered or "corrupt" in lowered:
         return StoreError(f"database {where} is corrupt ({message}); restore it from a copy or use another --db")
     if "readonly" in lowered or "read-only" in lowered or "read only" in lowered:
