@@ -243,7 +243,12 @@ class _Delivery:
             part.write_bytes(result.payload)
         try:
             run_id = self.store.begin_run(config, sweep_id=self.sweep_id, run_key=task.key)
-            merge_run(self.main, part, run_id)
+            try:
+                merge_run(self.main, part, run_id)
+            except (sqlite3.Error, OSError) as exc:  # e.g. the disk is full: rolled back, the run stays 'running'
+                from truss_des.db.engine import translate
+
+                raise translate(exc, self.store.url, "storing a run in") from None
         finally:
             for suffix in ("", "-wal", "-shm"):
                 Path(f"{part}{suffix}").unlink(missing_ok=True)
