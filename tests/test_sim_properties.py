@@ -225,11 +225,12 @@ BUG_WAIT_ENDED_AT_DETECTION = {
 }
 
 
-@pytest.mark.xfail(strict=True, reason="model bug found by Hypothesis, reported: a wait that reaches the period "
-                   "at the instant it is resolved (its beam connected at the same step) is declared a deadlock, "
-                   "and the snapshot, taken after the connection, says 'no HOSV is waiting'")
 def test_deadlock_snapshot_names_the_detecting_wait():
-    """Every deadlock's snapshot shows the detecting HOSV waiting, since at least one period before."""
+    """Every deadlock's snapshot shows the detecting HOSV waiting, since at least one period before.
+
+    Found by Hypothesis: a wait resolved at the very instant it reached the period (its beam connected
+    by an arrival processed later in the same instant) used to be declared a deadlock.
+    """
     run = LearningRun(build_config(BUG_WAIT_ENDED_AT_DETECTION))
     for _ in range(2):
         record = run.step()

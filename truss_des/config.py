@@ -25,7 +25,7 @@ else:  # pragma: no cover - exercised only on Python 3.10
 
 # Bump whenever a change to the simulation changes what some configuration computes: the revision is
 # part of every fingerprint, so a sweep never reuses results of an older model for a newer one.
-MODEL_REVISION = 2
+MODEL_REVISION = 3
 
 Method = Literal["a", "b", "c", "d", "e"]
 METHODS: tuple[str, ...] = ("a", "b", "c", "d", "e")
@@ -200,9 +200,19 @@ class Config(_Section):
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")
 
+    def _rule_files(self) -> dict[str, str]:
+        """SHA-256 of each rule set given as a file path (built-in names are covered by the revision)."""
+        digests = {}
+        for spec in {self.rules.rule_set, *self.rules.per_hosv.values()}:
+            path = Path(spec)
+            if spec not in ("paper", "complete") and path.is_file():
+                digests[spec] = hashlib.sha256(path.read_bytes()).hexdigest()
+        return digests
+
     def fingerprint(self) -> str:
-        """A stable hash of every field and the model revision: equal fingerprints run identically."""
-        payload = {"model_revision": MODEL_REVISION, "config": self.to_dict()}
+        """A stable hash of every field, the model revision and the content of any rule file:
+        equal fingerprints run identically (an edited rule file is a different run)."""
+        payload = {"model_revision": MODEL_REVISION, "config": self.to_dict(), "rule_files": self._rule_files()}
         canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import time
 from itertools import chain
-from operator import attrgetter
 from typing import Any
 
 from sqlalchemy import Connection, insert
@@ -34,9 +33,6 @@ WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", 
                 "waiting_for", "target", "since", "blocked_by")
 
 ROWS_PER_STATEMENT = 100
-_fired_fields = attrgetter("hosv", "order", "time", "state.previous_action", "state.location",
-                           "state.beams_remain", "state.connected", "rule_id", "action", "performed",
-                           "position", "strength_before", "delta", "strength_after")
 
 
 def iteration_row(run_id: int, record: IterationRecord) -> tuple:
@@ -46,8 +42,9 @@ def iteration_row(run_id: int, record: IterationRecord) -> tuple:
 
 
 def fired_rows(run_id: int, record: IterationRecord) -> list[tuple]:
+    """A FiredRule is a named tuple in the table's column order: a row is the key plus the record."""
     key = (run_id, record.number)
-    return [key + fields for fields in map(_fired_fields, record.fired)]
+    return [key + fired for fired in record.fired]
 
 
 def deadlock_rows(run_id: int, record: IterationRecord) -> tuple[list[tuple], list[tuple]]:

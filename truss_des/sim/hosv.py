@@ -35,7 +35,8 @@ class DecisionPhase(simpy.events.Event):
     """An event that fires *now*, but after all normal-priority events of this instant.
 
     Every step has two phases: first all HOSVs finish the moves of the previous step (arrivals, the
-    routine, detecting an expired wait), then they decide. Without this, an HOSV processed early at
+    routine, releases), then — before anyone decides — every wait is checked against the deadlock
+    period (:meth:`World.deadlocked_now`), then they decide. Without this, an HOSV processed early at
     time s could fire a rule before another HOSV's arrival at s completes the truss, and a fired rule
     after the end would be reinforced. The iteration's end event is normal priority, so it always
     comes before the decisions of its instant.
@@ -237,15 +238,12 @@ class Hosv:
 
     def life(self):
         """Every-step mode: one fired rule and one action per step."""
-        env, world, period = self.env, self.world, self.period
+        env, world = self.env, self.world
         end = world.end
         while not end.triggered:
-            now = env.now
-            wait, blocked = self.wait_since, self.blocked_since
-            if (wait is not None and now - wait >= period) or (blocked is not None and now - blocked >= period):
-                world.declare_deadlock(self)
-                return
             yield DecisionPhase(env)
+            if world.deadlocked_now():
+                return
             action, performed = self._fire()
             if performed and action and self.task is not None and not self.at_target:
                 yield from self._move_one_cell(1)
@@ -255,28 +253,22 @@ class Hosv:
 
     def life_at_decision_points(self):
         """Decision-point mode: a rule fires at the JEM, on arrival, and when a wait ends."""
-        env, world, period = self.env, self.world, self.period
+        env, world = self.env, self.world
         while not world.end.triggered:
-            wait = self.wait_since
-            if wait is not None and env.now - wait >= period:
-                # a wait can outlast the period without a 'stay' (refused actions take a step each)
-                world.declare_deadlock(self)
-                return
             yield DecisionPhase(env)
+            if world.deadlocked_now():
+                return
             action, performed = self._fire()
             if self._travelling(action, performed):
                 while not self.at_target and self.task is not None and not world.end.triggered:
                     patience = self.period if self.blocked_since is None else self.period - (env.now - self.blocked_since)
-                    moved = yield from self._move_one_cell(patience)
-                    if not moved:
-                        world.declare_deadlock(self)
-                        return
+                    moved = yield from self._move_one_cell(max(patience, 0))
+                    if not moved:  # the patience ran out: a deadlock, unless freed at this very instant
+                        yield DecisionPhase(env)
+                        if world.deadlocked_now():
+                            return
             elif action == 0 and self.wait_since is not None:
                 self.signal = env.event()
-                patience = self.period - (env.now - self.wait_since)
-                yield self.signal | env.timeout(patience)
-                if not self.signal.triggered and not world.end.triggered:
-                    world.declare_deadlock(self)
-                    return
+                yield self.signal | env.timeout(max(self.period - (env.now - self.wait_since), 0))
             else:
                 yield env.timeout(1)

@@ -25,14 +25,13 @@ from truss_des.sim import deadlock as deadlocks
 from truss_des.sim.agent import Agent
 from truss_des.sim.hosv import Hosv
 from truss_des.sim.learning import apply_updates, completion_deltas, deadlock_deltas
-from truss_des.sim.records import FiredRule, IterationRecord, LocalState, Outcome, RuleRecord, RunSummary
+from truss_des.sim.records import FiredRule, IterationRecord, Outcome, RuleRecord, RunSummary
 from truss_des.sim.rules import RuleSet, load_rule_set
 from truss_des.sim.truss import Truss
 from truss_des.sim.world import World
 
-_STATES = [
-    LocalState(p, loc, rem, con) for p in range(4) for loc in range(4) for rem in range(2) for con in range(2)
-]
+_STATES = [(p, loc, rem, con) for p in range(4) for loc in range(4) for rem in range(2) for con in range(2)]
+_new_fired = tuple.__new__  # FiredRule(*fields) without the keyword-argument machinery
 
 
 def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> list[Agent]:
@@ -132,8 +131,8 @@ def reinforce(config: Config, episode: Episode) -> tuple[FiredRule, ...]:
         for order, ((now, state, rule, action, performed, position), delta, (before, after)) in enumerate(
             zip(hosv.fired, deltas, updates), start=1
         ):
-            records.append(FiredRule(hosv.id, order, now, _STATES[state], rule, action, performed, position,
-                                     before, delta if rule is not None else 0.0, after))
+            records.append(_new_fired(FiredRule, (hosv.id, order, now) + _STATES[state] + (
+                rule, action, performed, position, before, delta if rule is not None else 0.0, after)))
     return tuple(records)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import NamedTuple
 
 
 class Outcome(str, Enum):
@@ -48,21 +49,27 @@ class LocalState:
         return (self.previous_action, self.location, self.beams_remain, self.connected)
 
 
-@dataclass(slots=True)  # not frozen: a frozen dataclass costs ~6x more to build, and there are millions
-class FiredRule:
+class FiredRule(NamedTuple):
     """One rule firing of one HOSV, with the strength update it received at the iteration's end.
 
-    ``order`` is the paper's i: 1 for the HOSV's first fired rule in the iteration. ``delta`` is the
+    ``order`` is the paper's i: 1 for the HOSV's first fired rule in the iteration. The four state
+    fields are the local state the rule was matched against (also as :attr:`state`). ``delta`` is the
     value of the reinforcement formula (Eqs. 1-6) before clipping; ``strength_after`` is the
     strength after adding ``delta`` and clipping. Updates are applied in order i = 1..n, so when a
     rule fires twice its second record's ``strength_before`` is its first record's
     ``strength_after``. ``rule_id`` is ``None`` when no rule matched (the HOSV then stays).
+
+    A named tuple, flat and in the column order of the ``fired_rules`` table, because there are
+    millions of them: it is built with one tuple allocation and stored without conversion.
     """
 
     hosv: int
     order: int
     time: int
-    state: LocalState
+    previous_action: int
+    location: int
+    beams_remain: int
+    connected: int
     rule_id: int | None
     action: int
     performed: bool  # False when the action could not be carried out (it then acted as a stay)
@@ -70,6 +77,10 @@ class FiredRule:
     strength_before: float
     delta: float
     strength_after: float
+
+    @property
+    def state(self) -> LocalState:
+        return LocalState(self.previous_action, self.location, self.beams_remain, self.connected)
 
 
 @dataclass(frozen=True, slots=True)

@@ -51,6 +51,7 @@ class World:
         self.hosvs: list[Hosv] = []
         self.end = env.event()
         self.deadlock_by: Hosv | None = None
+        self._checked_at: float = -1
 
     # --- claims: left-to-right build order (section 3.2.1) -------------------------------------
 
@@ -124,6 +125,25 @@ class World:
         self.bays[bay].release(request)
 
     # --- ending the iteration ------------------------------------------------------------------
+
+    def deadlocked_now(self) -> bool:
+        """Check every HOSV's wait against the deadlock period, once per instant, before any decision.
+
+        Called at the start of every decision; only the first call of an instant looks. Checking all
+        waits after all of the instant's arrivals means a wait resolved at the very instant it would
+        have expired is not a deadlock, whatever order the HOSVs' events happen to run in. The first
+        expired wait in HOSV order is the one recorded as having detected it.
+        """
+        now = self.env.now
+        if now == self._checked_at:
+            return self.end.triggered
+        self._checked_at = now
+        for hosv in self.hosvs:
+            for since in (hosv.wait_since, hosv.blocked_since):
+                if since is not None and now - since >= hosv.period:
+                    self.declare_deadlock(hosv)
+                    return True
+        return False
 
     def declare_deadlock(self, hosv: Hosv) -> None:
         """The first wait that reaches the deadlock period ends the iteration."""
