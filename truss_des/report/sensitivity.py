@@ -2,7 +2,8 @@
 
 SPEC.md lists the choices the paper leaves open; docs/model.md gives our defaults. Each alternative
 here changes one of them and is one sweep (``results/sensitivity/configs/NAME.toml``, 5 methods x 5,
-7 and 10 HOSVs x the first 3 seeds of the paper preset = 45 runs) stored in ``DB_DIR/NAME.db``. The
+7 and 10 HOSVs x the first 3 seeds of the paper preset = 45 runs; ``NAME_full``: the whole paper grid,
+150 runs) stored in ``DB_DIR/NAME.db``; ``A+B`` rows combine two changes. The
 baseline is the paper preset's database (``DB_DIR/paper.db``), read twice: restricted to the same 45
 grid points and seeds (common random numbers: replicate r has the same seed in every sweep), and
 whole (150 runs). The convergence criterion is not rerun: it only decides when a run stops, so it is
@@ -70,13 +71,24 @@ ALTERNATIVES: tuple[Alternative, ...] = (
     Alternative("bay_capacity_4", "space.bay_capacity = 4 (default: 3)", "bay_capacity_4.db"),
     Alternative("firing_decision_point", "rules.firing = decision_point (default: every_step)",
                 "firing_decision_point.db"),
+    Alternative("firing_decision_point_full", "rules.firing = decision_point (full paper grid, 150 runs)",
+                "firing_decision_point_full.db"),
     Alternative("sequence_choices", "learning.sequence = choices (default: all)", "sequence_choices.db"),
+    Alternative("sequence_choices_full", "learning.sequence = choices (full paper grid, 150 runs)",
+                "sequence_choices_full.db"),
     Alternative("convergence_tolerant", "convergence: 10 completed iterations within 20 % (default: 5 identical; "
                 "post hoc, reduced grid)", "paper.db", subset=True, window=TOLERANT[0], tolerance=TOLERANT[1]),
     Alternative("convergence_tolerant_full", "convergence: 10 completed iterations within 20 % (post hoc, full "
                 "paper preset)", "paper.db", window=TOLERANT[0], tolerance=TOLERANT[1]),
     Alternative("G_0.25", "learning.G = 0.25 (default: 0.5)", "G_0.25.db"),
     Alternative("G_0.75", "learning.G = 0.75 (default: 0.5)", "G_0.75.db"),
+    # two changes at once: the alternatives under which (c)-(e) converge at all, with the tolerant criterion
+    Alternative("firing_decision_point_full+tolerant", "rules.firing = decision_point and the tolerant criterion "
+                "(post hoc, full paper grid)", "firing_decision_point_full.db", window=TOLERANT[0],
+                tolerance=TOLERANT[1]),
+    Alternative("sequence_choices_full+tolerant", "learning.sequence = choices and the tolerant criterion "
+                "(post hoc, full paper grid)", "sequence_choices_full.db", window=TOLERANT[0],
+                tolerance=TOLERANT[1]),
 )
 
 SHORT_CLAIMS = ("1. (a), (b) never\nescape deadlock", "2. (c), (d), (e)\ncomplete the truss",
@@ -207,7 +219,10 @@ def run(dbs: Path, out: Path, alternatives: Sequence[Alternative] = ALTERNATIVES
     out = prepare_output(out)
     rows, notes = [], []
     for alternative in alternatives:
-        selection, table, results, replayed = evaluate_alternative(alternative, dbs)
+        try:
+            selection, table, results, replayed = evaluate_alternative(alternative, dbs)
+        except ReportError as exc:
+            raise ReportError(f"{alternative.name} ({alternative.db}): {exc}") from None
         target = prepare_output(out / alternative.name)
         context = context_text(selection)
         table.to_csv(target / "summary.csv", index=False, float_format="%.6g", lineterminator="\n")
