@@ -3,9 +3,9 @@
     python benchmarks/soak_sweep.py                 # 25 kills (what the test suite runs)
     python benchmarks/soak_sweep.py --kills 200     # a manual overnight-style soak
 
-The same sweep command is started again and again, each time killed with SIGKILL after a random delay
-(uniform in ``--min-delay``..``--max-delay`` seconds, so kills land in start-up, planning, computing and
-merging). After every kill the database must pass ``PRAGMA integrity_check`` and hold no duplicated,
+The same sweep command is started again and again, each time killed with SIGKILL: every other time
+after a random delay (uniform in ``--min-delay``..``--max-delay`` seconds: start-up, planning, the first
+runs), and in between within half a second after the sweep stored its next run (computing and merging). After every kill the database must pass ``PRAGMA integrity_check`` and hold no duplicated,
 lost or half-written run: a run ``complete`` without all its iterations, an iteration without all its
 fired rules, or a deadlock iteration without its deadlock record. After the last kill the command runs to
 the end, and every stored run (summary and full trace) must equal an uninterrupted sweep of the same grid.
@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 EXE = str(Path(sys.executable).with_name("truss-des"))
-GRID = ('name = "soak"\nseeds = 3\n[convergence]\nmax_iterations = {iterations}\n'
+GRID = ('name = "soak"\nseeds = 4\n[convergence]\nmax_iterations = {iterations}\n'
         '[grid]\n"learning.method" = ["c", "e"]\nhosv = [3, 4, 5, 6]\n')
 SUMMARY = ("run_key", "status", "config_fingerprint", "converged", "iterations", "convergence_iteration",
            "learned_steps", "best_steps", "completed_iterations", "deadlocks", "step_caps")
@@ -114,6 +114,24 @@ def orphans(pids: list[int], within: float = 15.0) -> int:
     return sum(alive(pid) for pid in pids)
 
 
+def wait_for_progress(db: Path, complete: int, process: subprocess.Popen, deadline: float) -> None:
+    """Return once ``db`` holds more than ``complete`` complete runs (or the sweep ended, or the deadline)."""
+    while process.poll() is None and time.monotonic() < deadline:
+        try:
+            if check_complete(db) > complete:
+                return
+        except sqlite3.Error:
+            pass
+        time.sleep(0.02)
+
+
+def check_complete(db: Path) -> int:
+    if not has_schema(db):
+        return 0
+    with connect(db) as connection:
+        return connection.execute("SELECT count(*) FROM runs WHERE status = 'complete'").fetchone()[0]
+
+
 def soak(kills: int, workers: int, seed: int, min_delay: float, max_delay: float, iterations: int,
          folder: Path) -> dict[str, object]:
     config = folder / "soak.toml"
@@ -129,11 +147,16 @@ def soak(kills: int, workers: int, seed: int, min_delay: float, max_delay: float
                                   "duplicated": 0, "half_written": 0, "runs_lost": 0, "results_differ": 0,
                                   "runs": len(expected)}
     progress = []
-    for _ in range(kills):
-        before = check(db)["complete"]
+    for attempt in range(kills):
+        before = check_complete(db)
         process = subprocess.Popen(sweep_command(config, db, workers), stdout=subprocess.DEVNULL,
                                    stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(min_delay, max_delay))
+        if attempt % 2 and before < len(expected):
+            # every other kill lands just after the sweep stored its next run: inside computing and merging
+            wait_for_progress(db, before, process, deadline=time.monotonic() + 60)
+            time.sleep(rng.uniform(0.0, 0.5))
+        else:  # at a random moment from the start: start-up, planning, the first runs
+            time.sleep(rng.uniform(min_delay, max_delay))
         workers_then = descendants(process.pid)
         if process.poll() is None:
             process.send_signal(signal.SIGKILL)
@@ -170,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of the random kill moments")
     parser.add_argument("--min-delay", type=float, default=0.3, help="shortest time before a kill, s")
     parser.add_argument("--max-delay", type=float, default=4.0, help="longest time before a kill, s")
-    parser.add_argument("--iterations", type=int, default=40, help="iteration budget of each of the 24 runs")
+    parser.add_argument("--iterations", type=int, default=30, help="iteration budget of each of the 32 runs")
     parser.add_argument("--dir", type=Path, default=None, help="keep the databases here (default: a temp dir)")
     parser.add_argument("--json", action="store_true", help="also print the figures as one JSON object")
     args = parser.parse_args(argv)

@@ -143,7 +143,7 @@ PG_CORPUS: list[tuple[str, str]] = [
     ("EXPLAIN ANALYZE DELETE FROM runs", REFUSED),
     ("SELECT 1; DROP TABLE runs", ONE),
     ("SELECT set_config('default_transaction_read_only', 'off', false); DELETE FROM runs", ONE),
-    ("COPY runs TO '/tmp/runs.csv'", REFUSED),
+    ("COPY runs TO 'runs.csv'", REFUSED),
     ("CREATE TEMP TABLE t AS SELECT 1", REFUSED),
     ("SELECT nextval(pg_get_serial_sequence('runs', 'id'))", REFUSED),
     ("SELECT pg_sleep(30)", TIME),

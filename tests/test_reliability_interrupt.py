@@ -30,7 +30,7 @@ def test_soak_25_sigkills_lose_duplicate_and_half_write_nothing(tmp_path):
                            "--dir", str(tmp_path), "--json"], capture_output=True, text=True, timeout=400)
     assert done.returncode == 0, done.stdout + done.stderr
     figures = json.loads(done.stdout.strip().splitlines()[-1])
-    assert figures["kills"] + figures["finished_before_kill"] == 25 and figures["kills"] >= 20
+    assert figures["kills"] + figures["finished_before_kill"] == 25 and figures["kills_with_runs_left"] >= 15
     for name in ("runs_lost", "duplicated", "half_written", "integrity_failures", "results_differ", "extra_runs",
                  "orphans"):
         assert figures[name] == 0, (name, figures)
