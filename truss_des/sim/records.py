@@ -97,7 +97,7 @@ class HosvWait:
     position: int
     location: int
     place: str  # human-readable: "JEM", "beam 3 (1-3)", "vertex 2", "space near bay 2"
-    holding: int | None  # beam id held, if any
+    holding: int | None  # beam id held or being brought; -1: a beam being taken back to the JEM; None: no beam
     task: str | None  # "build beam 3", "connect vertex 2", "return", or None
     waiting_for: str | None
     target: str | None
