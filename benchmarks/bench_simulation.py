@@ -29,7 +29,7 @@ import simpy
 
 from truss_des.config import Config, build_config
 from truss_des.sim import learner
-from truss_des.sim.learner import LearningRun
+from truss_des.sim.learner import CountingEnvironment, LearningRun
 
 TARGET_RATIO = 2.0
 
@@ -41,16 +41,6 @@ class ModelFigures:
     events: int
     wall: float
     simulate: float
-
-
-class _CountingEnvironment(simpy.Environment):
-    def __init__(self) -> None:
-        super().__init__()
-        self.processed = 0
-
-    def step(self) -> None:
-        self.processed += 1
-        super().step()
 
 
 def configuration(hosv: int, iterations: int, method: str, seed: int) -> Config:
@@ -98,7 +88,7 @@ def bare_simpy(processes: int, events: int, counting: bool = False) -> tuple[flo
     Each process contributes its start event, its timeouts and its own termination event.
     """
     per_process = max(1, math.ceil(events / processes) - 2)
-    env = _CountingEnvironment() if counting else simpy.Environment()
+    env = CountingEnvironment() if counting else simpy.Environment()
 
     def loop(env: simpy.Environment, count: int):
         for _ in range(count):

@@ -60,8 +60,8 @@ class Episode:
     events: int
 
 
-class _CountingEnvironment(simpy.Environment):
-    """A SimPy environment that counts the events it processes (for the benchmark's events/rule)."""
+class CountingEnvironment(simpy.Environment):
+    """A SimPy environment that counts the events it processes (the benchmarks' events per fired rule)."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -74,7 +74,7 @@ class _CountingEnvironment(simpy.Environment):
 
 def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bool = False) -> Episode:
     """Run one iteration of the SimPy world with the agents' current strengths."""
-    env = _CountingEnvironment() if count_events else simpy.Environment()
+    env = CountingEnvironment() if count_events else simpy.Environment()
     world = World(env, config, truss)
     every_step = config.rules.firing == "every_step"
     hosvs = [Hosv(agent, world, every_step, config.deadlock_period) for agent in agents]
