@@ -111,7 +111,14 @@ def orphans(pids: list[int], within: float = 15.0) -> int:
     stop = time.monotonic() + within
     while any(alive(pid) for pid in pids) and time.monotonic() < stop:
         time.sleep(0.05)
-    return sum(alive(pid) for pid in pids)
+    left = [pid for pid in pids if alive(pid)]
+    for pid in left:  # say which, so a failure can be diagnosed
+        try:
+            command = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            command = "?"
+        print(f"orphan {pid}: {command[:200]}", file=sys.stderr)
+    return len(left)
 
 
 def wait_for_progress(db: Path, complete: int, process: subprocess.Popen, deadline: float) -> None:
@@ -136,19 +143,29 @@ def soak(kills: int, workers: int, seed: int, min_delay: float, max_delay: float
          folder: Path) -> dict[str, object]:
     config = folder / "soak.toml"
     config.write_text(GRID.format(iterations=iterations))
-    reference, db = folder / "reference.db", folder / "soak.db"
+    reference = folder / "reference.db"
+    started = time.monotonic()
     done = subprocess.run(sweep_command(config, reference, workers), capture_output=True, text=True, timeout=600)
     if done.returncode != 0:
         raise SystemExit(f"the uninterrupted sweep failed: {done.stderr}")
+    # Kill moments scale with how long the whole sweep takes here, so a fast (quiet) machine is not
+    # done before the kills land, and a slow one still gets kills late in the sweep.
+    max_delay = max(min_delay + 0.1, min(max_delay, 0.9 * (time.monotonic() - started)))
     expected = results(reference)
     rng = random.Random(seed)
     figures: dict[str, object] = {"kills": 0, "kills_with_runs_left": 0, "finished_before_kill": 0, "orphans": 0,
                                   "integrity_failures": 0,
                                   "duplicated": 0, "half_written": 0, "runs_lost": 0, "results_differ": 0,
-                                  "runs": len(expected)}
+                                  "extra_runs": 0, "runs": len(expected), "cycles": 1}
     progress = []
+    db = folder / "soak-1.db"
     for attempt in range(kills):
         before = check_complete(db)
+        if before == len(expected):  # this database is complete: check it, and soak a fresh one
+            _tally(figures, db, expected)
+            figures["cycles"] += 1
+            db = folder / f"soak-{figures['cycles']}.db"
+            before = 0
         process = subprocess.Popen(sweep_command(config, db, workers), stdout=subprocess.DEVNULL,
                                    stderr=subprocess.DEVNULL)
         if attempt % 2 and before < len(expected):
@@ -174,16 +191,21 @@ def soak(kills: int, workers: int, seed: int, min_delay: float, max_delay: float
     final = subprocess.run(sweep_command(config, db, workers), capture_output=True, text=True, timeout=600)
     if final.returncode != 0:
         raise SystemExit(f"the resumed sweep failed: {final.stderr}")
+    _tally(figures, db, expected)
+    figures["complete_after_each_kill"] = progress
+    return figures
+
+
+def _tally(figures: dict[str, object], db: Path, expected: dict[str, tuple]) -> None:
+    """Add one finished (resumed) database's defects to the figures."""
     state = check(db)
     figures["integrity_failures"] += not state["integrity_ok"]
     figures["duplicated"] += state["duplicated"]
     figures["half_written"] += state["half_written"]
     got = results(db)
-    figures["runs_lost"] = len(expected.keys() - got.keys())
-    figures["results_differ"] = sum(got.get(key) != value for key, value in expected.items() if key in got)
-    figures["extra_runs"] = len(got.keys() - expected.keys())
-    figures["complete_after_each_kill"] = progress
-    return figures
+    figures["runs_lost"] += len(expected.keys() - got.keys())
+    figures["results_differ"] += sum(got.get(key) != value for key, value in expected.items() if key in got)
+    figures["extra_runs"] += len(got.keys() - expected.keys())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -210,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
                                          "results_differ", "extra_runs"))
     print(f"SIGKILLs delivered        {figures['kills']} ({figures['kills_with_runs_left']} while runs were left to "
           f"compute; the sweep finished first {figures['finished_before_kill']} times)")
-    print(f"runs in the sweep         {figures['runs']}")
+    print(f"runs in the sweep         {figures['runs']} (soaked {figures['cycles']} times from an empty database)")
     print(f"orphaned worker processes {figures['orphans']} (alive 15 s after their sweep was killed)")
     print(f"runs lost                 {figures['runs_lost']}")
     print(f"runs duplicated           {figures['duplicated']}")

@@ -97,6 +97,11 @@ def _on_sigterm(signum, frame):  # noqa: ARG001 - signal handler signature
     Only the first SIGTERM unwinds: the pool terminates the remaining workers once one has exited, and a
     second KeyboardInterrupt would cut short the first one's cleanup (marking the run, closing its file).
     """
+    parent = multiprocessing.parent_process()
+    if parent is not None and os.getppid() != parent.pid:
+        # the sweep process is gone (this is PR_SET_PDEATHSIG's signal): nobody will collect this run,
+        # the next sweep redoes it, so leave at once instead of unwinding through a pool that is dead
+        os._exit(EXIT_INTERRUPTED)
     if _state["in_task"]:
         if _state["stop"]:
             return
