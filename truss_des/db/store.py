@@ -8,6 +8,13 @@ workers each hold their own store and queue on the busy timeout). Every write ha
 transaction (``BEGIN IMMEDIATE`` on SQLite), so a run's rows are always whole iterations, and its
 ``status`` column says how far it got: ``running`` while (or if the process died while) it runs,
 then ``complete``, ``interrupted`` or ``failed``.
+
+With ``open_store(..., background=True)`` the iterations' rows are committed by a writer process of
+their own (:mod:`truss_des.db.background`) while the run goes on; the store keeps its connection for
+everything else and, before it writes or reads anything itself (``begin_run``, ``finish_run``, ``flush``,
+queries, ``close``), waits until the writer has committed every batch it was handed. The guarantees
+above hold unchanged: batches are whole iterations, each one transaction, and a cut-short run's
+``iterations`` is counted from what is stored.
 """
 
 from __future__ import annotations
@@ -28,7 +35,18 @@ from sqlalchemy.exc import IntegrityError
 
 from truss_des.config import Config
 from truss_des.db import migrate
-from truss_des.db.engine import DATABASE_ERRORS, check_sqlite_path, enable_wal, make_engine, resolve_url, shown, translate
+from truss_des.db.background import BackgroundWriter
+from truss_des.db.engine import (
+    DATABASE_ERRORS,
+    check_sqlite_path,
+    enable_wal,
+    is_sqlite,
+    make_engine,
+    resolve_url,
+    shown,
+    sqlite_file,
+    translate,
+)
 from truss_des.db.models import (
     RUN_STATUSES,
     Deadlock,
@@ -111,11 +129,13 @@ def summary_columns(summary: RunSummary) -> dict[str, Any]:
 class RunStore:
     """Runs, their iterations and traces in one database; use through :func:`open_store`."""
 
-    def __init__(self, engine: Engine, connection: Connection, url: URL, writer: TraceWriter) -> None:
+    def __init__(self, engine: Engine, connection: Connection, url: URL, writer: TraceWriter,
+                 background: BackgroundWriter | None = None) -> None:
         self.engine = engine
         self.url = url
         self._conn = connection
         self._writer = writer
+        self._background = background
 
     # -- plumbing -------------------------------------------------------------------------------
 
@@ -144,8 +164,21 @@ class RunStore:
     def _flush(self, connection: Connection) -> None:
         self._writer.write(connection)
 
+    def _hand_over(self) -> None:
+        """A batch is due: write it now, or hand it to the background writer without waiting."""
+        if self._background is None:
+            self.flush()
+        elif self._writer.pending:
+            self._background.submit(self._writer.entries())
+            self._writer.written()
+
     def flush(self) -> None:
-        """Write every buffered iteration now, in one transaction."""
+        """Write every buffered iteration now, in one transaction (with a background writer: hand them
+        over and wait until it has committed everything; its failure is raised here)."""
+        if self._background is not None:
+            self._hand_over()
+            self._background.wait()
+            return
         if self._writer.pending:
             with self._transaction("writing iterations to"):
                 self._writer.write(self._conn)
@@ -195,12 +228,28 @@ class RunStore:
         """Buffer one iteration; the buffer is written in one transaction when a batch is due."""
         self._writer.add(run_id, record)
         if self._writer.due():
-            self.flush()
+            self._hand_over()
+        elif self._background is not None:
+            self._background.pump()
 
     def finish_run(self, run_id: int, summary: RunSummary | None, status: str, wall_time: float) -> None:
-        """Write buffered iterations, the summary, the rule strengths and the final status; commit."""
+        """Write buffered iterations, the summary, the rule strengths and the final status; commit.
+
+        With a background writer, first wait until it has committed every batch it was handed. For a
+        run cut short a failure of the writer does not prevent recording the status (counted from what
+        is stored; iterations after a lost batch are dropped, so the stored ones have no gap); the
+        failure is raised afterwards unless a store call raised it already.
+        """
         if status not in RUN_STATUSES:
             raise ValueError(f"unknown run status {status!r}; allowed: {', '.join(RUN_STATUSES)}")
+        failure = None
+        if self._background is not None:
+            if status == "complete":
+                self._background.wait()
+            else:
+                failure = self._background.settle()
+                if self._background.failure() is not None:
+                    self._writer.written()
         values: dict[str, Any] = {"status": status, "finished_at": _now(), "wall_time": wall_time}
         if summary is not None:
             values.update(summary_columns(summary))
@@ -218,6 +267,8 @@ class RunStore:
                     for r in summary.rules
                 ])
         self._writer.written()
+        if failure is not None:
+            raise failure
 
     def completed_run_keys(self, keys: Iterable[str]) -> set[str]:
         """Which of ``keys`` are stored with status 'complete' (a resumed sweep skips those)."""
@@ -243,13 +294,26 @@ class RunStore:
     # -- lifetime -------------------------------------------------------------------------------
 
     def close(self) -> None:
-        """Write what is buffered, then release the connection (SQLite checkpoints its WAL here)."""
+        """Write what is buffered, then release the connection (SQLite checkpoints its WAL here).
+
+        A background writer is first let commit everything and exit; a failure of it that no store
+        call has raised yet is raised here, after the connection is released."""
+        failure = None
         try:
-            if not self._conn.closed:
+            if self._conn.closed:
+                pass
+            elif self._background is None:
                 self.flush()
+            elif self._background.failure() is None:  # after a failure there is nothing left to hand over
+                self._hand_over()
         finally:
+            if self._background is not None:  # it exits first, so our connection is the last to close
+                background, self._background = self._background, None
+                failure = background.close()
             self._conn.close()
             self.engine.dispose()
+        if failure is not None:
+            raise failure
 
     def __enter__(self) -> RunStore:
         return self
@@ -284,14 +348,26 @@ def connect(target: str | Path | URL, *, must_exist: bool = False) -> tuple[Engi
     return engine, connection, url
 
 
-def open_store(target: str | Path | URL, *, batch_rows: int = 50_000, batch_seconds: float = 2.0) -> RunStore:
+def open_store(target: str | Path | URL, *, batch_rows: int | None = None, batch_seconds: float | None = None,
+               background: bool = False) -> RunStore:
     """Open (creating at the current schema if new) the database ``target`` for storing runs.
 
     ``target`` is a SQLite file path or any SQLAlchemy URL. Refuses, with a StoreError that says what
     to do, anything it cannot safely write to: see :mod:`truss_des.db.engine` and
     :mod:`truss_des.db.migrate` for the cases.
+
+    ``background=True`` commits the iterations from a writer process of its own (see
+    :mod:`truss_des.db.background`), in smaller batches by default (10 000 rows or 0.5 s instead of
+    50 000 rows or 2 s) so the writer works while the run goes on. It is a speed-up, not a
+    requirement: an in-memory SQLite database (which no other process can see), or a writer process
+    that cannot be started, gives the in-process writer.
     """
     engine, connection, url = connect(target)
+    use_background = background and not (is_sqlite(url) and sqlite_file(url) is None)
+    if batch_rows is None:
+        batch_rows = 10_000 if use_background else 50_000
+    if batch_seconds is None:
+        batch_seconds = 0.5 if use_background else 2.0
     try:
         connection.info["deferred"] = False
         migrate.ensure_current(connection, shown(url))
@@ -308,4 +384,10 @@ def open_store(target: str | Path | URL, *, batch_rows: int = 50_000, batch_seco
         connection.close()
         engine.dispose()
         raise translate(exc, url, "opening") from None
-    return RunStore(engine, connection, url, TraceWriter(batch_rows, batch_seconds))
+    writer = None
+    if use_background:
+        try:
+            writer = BackgroundWriter(url)
+        except (OSError, ValueError):  # no processes left under ulimit, no pass_fds (Windows): in-process
+            writer = None
+    return RunStore(engine, connection, url, TraceWriter(batch_rows, batch_seconds), writer)

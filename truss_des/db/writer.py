@@ -100,23 +100,33 @@ class TraceWriter:
         The buffer is cleared by :meth:`written` once the caller has committed, so a failed or
         interrupted transaction can be retried with nothing lost.
         """
-        if not self._pending:
-            return 0
-        iterations = [entry[0] for entry in self._pending]
-        fired = list(chain.from_iterable(entry[1] for entry in self._pending))
-        heads = list(chain.from_iterable(entry[2] for entry in self._pending))
-        waits = list(chain.from_iterable(entry[3] for entry in self._pending))
-        bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations, rows_per_statement=1)
-        bulk_insert(connection, FiredRule.__tablename__, FIRED_COLUMNS, fired)
-        bulk_insert(connection, Deadlock.__tablename__, DEADLOCK_COLUMNS, heads, rows_per_statement=1)
-        bulk_insert(connection, DeadlockWait.__tablename__, WAIT_COLUMNS, waits, rows_per_statement=1)
-        return len(fired)
+        return write_entries(connection, self._pending)
+
+    def entries(self) -> list[tuple[tuple, list[tuple], list[tuple], list[tuple]]]:
+        """The buffered iterations as plain tuples (what a background writer is handed)."""
+        return self._pending
 
     def written(self) -> None:
         """The caller committed: forget the buffered iterations."""
         self._pending = []
         self._pending_rows = 0
         self._since = time.monotonic()
+
+
+def write_entries(connection: Connection, entries: list[tuple[tuple, list[tuple], list[tuple], list[tuple]]]) -> int:
+    """Write buffered iterations (``(iteration, fired, deadlocks, waits)`` rows each) inside the caller's
+    transaction; returns the number of fired-rule rows."""
+    if not entries:
+        return 0
+    iterations = [entry[0] for entry in entries]
+    fired = list(chain.from_iterable(entry[1] for entry in entries))
+    heads = list(chain.from_iterable(entry[2] for entry in entries))
+    waits = list(chain.from_iterable(entry[3] for entry in entries))
+    bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations, rows_per_statement=1)
+    bulk_insert(connection, FiredRule.__tablename__, FIRED_COLUMNS, fired)
+    bulk_insert(connection, Deadlock.__tablename__, DEADLOCK_COLUMNS, heads, rows_per_statement=1)
+    bulk_insert(connection, DeadlockWait.__tablename__, WAIT_COLUMNS, waits, rows_per_statement=1)
+    return len(fired)
 
 
 def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], rows: list[tuple],

@@ -1,0 +1,245 @@
+"""The background writer (``open_store(..., background=True)``, what ``truss-des run`` uses): the same rows
+as the in-process writer on SQLite and PostgreSQL, a failure in the writer process raised in the main
+process, and interruptions — Ctrl-C, a cut hand-over, SIGKILL — leaving whole iterations only, a status
+that says how far the run got, and no writer process behind."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from db_support import dump, pg_schema_url, small_config
+
+from truss_des.db.store import open_store
+from truss_des.errors import StoreError
+from truss_des.runner import execute
+from truss_des.sim.learner import learn
+
+EXE = str(Path(sys.executable).with_name("truss-des"))
+ENDLESS = ["--set", "convergence.max_iterations=1000000", "--quiet"]
+
+
+def store_sweep_run(target, *, background: bool) -> None:
+    """One small run in a sweep, in batches of ~500 rows so the writer process gets many of them."""
+    with open_store(target, background=background, batch_rows=500) as store:
+        assert (store._background is not None) == background
+        sweep = store.begin_sweep("same", {"seed": [3]}, 3)
+        execute(small_config(seed=3), store, sweep_id=sweep, run_key="same-3")
+
+
+def assert_same_dump(first, second) -> None:
+    a, b = dump(first), dump(second)
+    assert a["fired_rules"] and a["deadlock_waits"], "the run must have stored a trace with deadlocks"
+    for table in a:
+        assert b[table] == a[table], table
+
+
+def test_background_and_in_process_writers_store_identical_rows_in_sqlite(tmp_path):
+    """Every table, row by row (ids and clock times aside), is the same with and without the writer process."""
+    store_sweep_run(tmp_path / "in.db", background=False)
+    store_sweep_run(tmp_path / "bg.db", background=True)
+    assert_same_dump(f"sqlite:///{tmp_path / 'in.db'}", f"sqlite:///{tmp_path / 'bg.db'}")
+
+
+def test_background_and_in_process_writers_store_identical_rows_in_postgresql(tmp_path):
+    """The same on PostgreSQL (two private schemas), and both equal the SQLite in-process rows."""
+    store_sweep_run(tmp_path / "in.db", background=False)
+    for in_process in pg_schema_url():
+        for background in pg_schema_url():
+            store_sweep_run(in_process, background=False)
+            store_sweep_run(background, background=True)
+            assert_same_dump(in_process, background)
+            assert_same_dump(f"sqlite:///{tmp_path / 'in.db'}", background)
+
+
+def rows(db, sql, *args):
+    with sqlite3.connect(db) as connection:
+        return connection.execute(sql, args).fetchall()
+
+
+def assert_whole_iterations(db) -> list[int]:
+    """Integrity ok, every stored iteration has all its fired rules; returns the stored iteration numbers."""
+    with sqlite3.connect(db, timeout=30) as connection:
+        assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert connection.execute("PRAGMA foreign_key_check").fetchall() == []
+        assert connection.execute(
+            "SELECT count(*) FROM iterations i WHERE i.fired_count != (SELECT count(*) FROM fired_rules f "
+            "WHERE f.run_id = i.run_id AND f.iteration = i.number)").fetchone()[0] == 0
+        return [n for (n,) in connection.execute("SELECT number FROM iterations ORDER BY number")]
+
+
+def test_a_failure_in_the_writer_process_is_a_store_error_in_the_main_process(tmp_path):
+    """A table dropped under the writer: the next store call raises its StoreError; the run is then
+    recorded 'failed' with the iterations actually stored (none), and close() does not raise it again."""
+    db = tmp_path / "dropped.db"
+    config = small_config()
+    records, _ = learn(config)
+    with open_store(db, background=True, batch_rows=1) as store:
+        run_id = store.begin_run(config)
+        with sqlite3.connect(db) as connection:
+            connection.execute("DROP TABLE deadlock_waits")
+        with pytest.raises(StoreError, match="no such table: deadlock_waits"):
+            for record in records:
+                store.add_iteration(run_id, record)
+            store.flush()
+        with pytest.raises(StoreError, match="no such table"):  # the trace cannot be written any more
+            store.add_iteration(run_id, records[-1])
+        store.finish_run(run_id, None, "failed", 0.1)
+    assert rows(db, "SELECT status, iterations FROM runs") == [("failed", 0)]
+    assert rows(db, "SELECT count(*) FROM iterations") == [(0,)]
+
+
+def test_a_failure_not_yet_raised_is_raised_by_finish_run_after_recording_the_status(tmp_path):
+    """The writer fails and the run is cut short before any store call noticed: finish_run records the
+    'interrupted' status with the stored iterations, then raises the writer's error (never lost)."""
+    db = tmp_path / "late.db"
+    config = small_config()
+    records, _ = learn(config)
+    store = open_store(db, background=True, batch_rows=10**9, batch_seconds=10**9)
+    run_id = store.begin_run(config)
+    store.add_iteration(run_id, records[0])
+    store.flush()  # iteration 1 committed by the writer
+    with sqlite3.connect(db) as connection:
+        connection.execute("DROP TABLE deadlock_waits")
+    store.add_iteration(run_id, records[1])
+    store._hand_over()  # handed over, not waited for
+    with pytest.raises(StoreError, match="no such table"):
+        store.finish_run(run_id, None, "interrupted", 0.1)
+    store.close()
+    assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", 1)]
+    assert assert_whole_iterations(db) == [1]
+
+
+def test_ctrl_c_in_a_run_stores_every_iteration_handed_over_and_says_interrupted(tmp_path):
+    """KeyboardInterrupt after iteration 5, one batch per iteration: iterations 1-5 are stored whole."""
+    db = tmp_path / "i.db"
+
+    def interrupt_at_five(record, run):
+        if record.number == 5:
+            raise KeyboardInterrupt
+
+    with open_store(db, background=True, batch_rows=1) as store, pytest.raises(KeyboardInterrupt):
+        execute(small_config(), store, interrupt_at_five)
+    assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", 5)]
+    assert assert_whole_iterations(db) == [1, 2, 3, 4, 5]
+
+
+class CutSocket:
+    """The store's socket, except that the next send writes half its bytes and then Ctrl-C arrives."""
+
+    def __init__(self, sock) -> None:
+        self._sock = sock
+
+    def send(self, data) -> int:
+        self._sock.send(data[:max(1, len(data) // 2)])
+        raise KeyboardInterrupt
+
+    def __getattr__(self, name):
+        return getattr(self._sock, name)
+
+
+def test_a_hand_over_cut_by_ctrl_c_leaves_whole_iterations_and_an_exact_count(tmp_path):
+    """A KeyboardInterrupt in the middle of sending a batch: the writer commits the whole batches before
+    it and drops the cut one; 'interrupted' counts exactly the stored iterations, with no gap."""
+    db = tmp_path / "cut.db"
+    config = small_config()
+    records, _ = learn(config)
+    with open_store(db, background=True, batch_rows=1) as store:
+        run_id = store.begin_run(config)
+        for record in records[:3]:
+            store.add_iteration(run_id, record)
+        store._background._sock = CutSocket(store._background._sock)
+        with pytest.raises(KeyboardInterrupt):
+            store.add_iteration(run_id, records[3])
+        store.finish_run(run_id, None, "interrupted", 0.1)
+        process = store._background._process
+    assert process.poll() is not None
+    stored = assert_whole_iterations(db)
+    assert stored == list(range(1, len(stored) + 1)) and len(stored) <= 3
+    assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", len(stored))]
+
+
+def children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def start_run(db: Path) -> tuple[subprocess.Popen, list[int]]:
+    """A `truss-des run` that has stored some iterations; returns it and its writer process."""
+    process = subprocess.Popen([EXE, "run", "--db", str(db), *ENDLESS], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)  # a group of its own
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and process.poll() is None:
+        if db.exists():
+            try:
+                with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5) as connection:
+                    if connection.execute("SELECT count(*) FROM iterations").fetchone()[0] > 0:
+                        break
+            except sqlite3.OperationalError:
+                pass
+        time.sleep(0.05)
+    time.sleep(0.5)
+    assert process.poll() is None, process.communicate()
+    writers = children(process.pid)
+    assert len(writers) == 1, writers
+    return process, writers
+
+
+def wait_gone(pids: list[int], seconds: float = 30) -> None:
+    deadline = time.monotonic() + seconds
+    while any(alive(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(alive(pid) for pid in pids), f"writer process left behind: {pids}"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_kill_9_of_a_run_leaves_whole_iterations_and_no_writer_process(tmp_path):
+    """SIGKILL of `truss-des run` mid-run: its writer process exits by itself, the database is intact,
+    holds whole iterations only (numbered 1..n), and the run says 'running' (the process died)."""
+    db = tmp_path / "killed.db"
+    process, writers = start_run(db)
+    process.kill()
+    process.communicate(timeout=30)
+    wait_gone(writers)
+    stored = assert_whole_iterations(db)
+    assert stored and stored == list(range(1, len(stored) + 1))
+    assert rows(db, "SELECT status FROM runs") == [("running",)]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigint_of_a_run_exits_130_interrupted_with_the_stored_count_and_no_writer_process(tmp_path):
+    """SIGINT to the run's whole process group (what Ctrl-C in a terminal does): exit 130, status
+    'interrupted' whose iterations equal the stored ones, and the writer process has exited."""
+    db = tmp_path / "stopped.db"
+    process, writers = start_run(db)
+    os.killpg(process.pid, signal.SIGINT)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    wait_gone(writers, 5)
+    stored = assert_whole_iterations(db)
+    assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", len(stored))]
+    assert stored == list(range(1, len(stored) + 1)) and stored

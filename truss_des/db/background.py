@@ -1,0 +1,316 @@
+"""A background writer process: the trace is committed by a second process while the run goes on.
+
+Why: a default run fires ~190 000 rules per second of simulation and SQLite stores ~400 000 rows per
+second, so writing the trace in the simulating process costs it about a third of its time. Pickling
+the same rows costs ~0.34 µs each against ~2.5 µs for SQLite, so handing whole batches of rows to a
+process of their own leaves the simulation a small overhead on a machine with a spare core.
+
+The child is a fresh interpreter (``python -m truss_des.db.background``): nothing of the parent's state
+(threads, open connections) is forked into it, and unlike multiprocessing's spawn it never re-imports
+the caller's ``__main__``. It opens its own engine on the same URL and writes each batch it receives in
+one transaction with the same :func:`~truss_des.db.writer.write_entries` the in-process writer uses,
+so the rows are identical and a batch — whole iterations — is committed entirely or not at all.
+
+Protocol, over one socket pair, each message a pickle behind an 8-byte length:
+
+* main -> child: the database URL first (never on the command line: it may hold a password), then
+  ``("batch", seq, entries)`` with the :class:`~truss_des.db.writer.TraceWriter`'s plain-tuple rows,
+  and ``("stop",)`` at the end;
+* child -> main: ``("ok", seq)`` once batch ``seq`` is committed, or ``("error", seq, message)`` —
+  the StoreError message the in-process writer would have raised — after which the child exits.
+
+Why the main process does its I/O itself, never blocking, on the simulating thread: I/O threads made
+every hand-over a GIL switch, and each switch waited for the scheduler of a machine whose other core
+was busy with the child, which cost more than SQLite did. So messages are queued in memory and moved
+with non-blocking ``send``/``recv`` at each store call (a queue that grows beyond
+``MAX_QUEUED_BYTES`` waits for the child). The simulation never waits for the child to start up.
+
+Interruptions: the child runs in a session of its own and ignores SIGINT, so a Ctrl-C in the terminal
+reaches only the main process, which decides what it means. A KeyboardInterrupt that lands inside the
+bookkeeping of a transfer marks the stream *broken*: the store then closes its sending side, the child
+commits the whole messages it has and exits at the cut one, and the run's ``iterations`` is counted
+from what is stored. The child exits, writing nothing more, whenever its socket reaches end of file,
+so a main process killed with SIGKILL leaves neither a writer process nor a half batch behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import pickle
+import selectors
+import signal
+import socket
+import struct
+import subprocess
+import sys
+from collections import deque
+from collections.abc import Iterator
+
+from sqlalchemy import URL
+from sqlalchemy.engine import make_url
+
+from truss_des.db.engine import DATABASE_ERRORS, make_engine, shown, translate
+from truss_des.db.writer import write_entries
+from truss_des.errors import StoreError
+
+HEADER = struct.Struct("!Q")
+MAX_QUEUED_BYTES = 64 * 2**20  # pickled batches not yet taken by the child; beyond that the run waits
+STOP_TIMEOUT = 120.0  # seconds close() waits for the child to commit and exit before terminating it
+
+
+def _frame(message: object) -> bytes:
+    payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    return HEADER.pack(len(payload)) + payload
+
+
+class BackgroundWriter:
+    """The main-process side: queues batches for the writer process and tracks what it committed."""
+
+    def __init__(self, url: URL) -> None:
+        self._url = url
+        ours, theirs = socket.socketpair()
+        try:
+            self._process = subprocess.Popen(
+                [sys.executable, "-m", "truss_des.db.background", str(theirs.fileno())], pass_fds=(theirs.fileno(),),
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, start_new_session=True)
+        except BaseException:
+            ours.close()
+            raise
+        finally:
+            theirs.close()  # only the child holds its end: its exit is our end of file, and ours its
+        ours.setblocking(False)
+        self._sock = ours
+        self._out: deque[memoryview] = deque([memoryview(_frame(url.render_as_string(hide_password=False)))])
+        self._queued = 0  # bytes in self._out (approximate: only used to bound memory)
+        self._in = bytearray()
+        self._handed = 0  # batches queued
+        self._committed = 0  # highest batch the child acknowledged as committed
+        self._gone = False  # the child's end is closed: it exited or died
+        self._broken = False  # an exception cut a transfer's bookkeeping: send nothing more
+        self._error: StoreError | None = None
+        self._reported = False
+
+    # -- moving bytes (main thread, never blocking) ---------------------------------------------
+
+    @contextlib.contextmanager
+    def _bookkeeping(self) -> Iterator[None]:
+        """Any exception (a KeyboardInterrupt above all) in here may have cut a message: stop sending."""
+        try:
+            yield
+        except BaseException:
+            self._broken = True
+            raise
+
+    def _transfer(self) -> None:
+        """Send what the socket takes, read every reply that arrived; returns at once."""
+        if self._gone or self._broken:
+            return
+        with self._bookkeeping():
+            try:
+                while self._out:
+                    sent = self._sock.send(self._out[0])
+                    self._queued -= sent
+                    if sent == len(self._out[0]):
+                        self._out.popleft()
+                    else:
+                        self._out[0] = self._out[0][sent:]
+                        break
+            except BlockingIOError:
+                pass
+            except OSError:  # the child is gone; its last words (an error, say) may still be readable
+                self._out.clear()
+            try:
+                while True:
+                    data = self._sock.recv(1 << 16)
+                    if not data:
+                        self._gone = True
+                        break
+                    self._in += data
+            except BlockingIOError:
+                pass
+            except OSError:
+                self._gone = True
+            self._read_replies()
+
+    def _read_replies(self) -> None:
+        while len(self._in) >= HEADER.size:
+            (size,) = HEADER.unpack_from(self._in)
+            if len(self._in) < HEADER.size + size:
+                return
+            reply = pickle.loads(self._in[HEADER.size:HEADER.size + size])
+            del self._in[:HEADER.size + size]
+            if reply[0] == "ok":
+                self._committed = max(self._committed, reply[1])
+            elif self._error is None:
+                self._error = StoreError(reply[2])
+
+    def _await(self, done) -> None:
+        """Transfer until ``done()`` or nothing more can happen; a KeyboardInterrupt here is harmless."""
+        with selectors.DefaultSelector() as selector:
+            selector.register(self._sock, selectors.EVENT_READ)
+            while True:
+                self._transfer()
+                if done() or self._gone or self._broken or self._error is not None:
+                    return
+                events = selectors.EVENT_READ | (selectors.EVENT_WRITE if self._out else 0)
+                selector.modify(self._sock, events)
+                selector.select(1.0)
+
+    # -- what the store calls -------------------------------------------------------------------
+
+    def pump(self) -> None:
+        """Move queued bytes on (called once per iteration: cheap when nothing is queued)."""
+        if self._out:
+            self._transfer()
+
+    def submit(self, entries: list) -> None:
+        """Queue whole iterations for the child; returns at once unless MAX_QUEUED_BYTES are waiting."""
+        self._raise_failure()
+        frame = memoryview(_frame(("batch", self._handed + 1, entries)))  # interrupted here: nothing handed
+        with self._bookkeeping():
+            self._out.append(frame)
+            self._handed += 1
+            self._queued += len(frame)
+        self._transfer()
+        if self._queued > MAX_QUEUED_BYTES:
+            self._await(lambda: self._queued <= MAX_QUEUED_BYTES // 2)
+            self._raise_failure()
+
+    def failure(self) -> StoreError | None:
+        """The child's error, or an error saying it stopped before committing what it was handed."""
+        if self._broken:
+            return self._error or StoreError(
+                f"handing iterations to the background writer for {shown(self._url)} was interrupted; "
+                "they are not stored")
+        if self._error is None and self._gone and self._committed < self._handed:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._process.wait(timeout=5)
+            self._error = StoreError(
+                f"the background writer for {shown(self._url)} stopped (exit code {self._process.returncode}) "
+                "before committing every batch; the iterations it had not committed are not stored")
+        return self._error
+
+    def _raise_failure(self) -> None:
+        error = self.failure()
+        if error is not None:
+            self._reported = True
+            raise error
+
+    def wait(self) -> None:
+        """Block until every queued batch is committed; raise the child's failure if it had one."""
+        self._await(lambda: self._committed >= self._handed)
+        self._raise_failure()
+
+    def settle(self) -> StoreError | None:
+        """For a run cut short: wait until the child has stopped writing (it committed everything,
+        failed, or — the stream broken — committed what it had and exited). Returns a database failure
+        not yet raised, once; a broken stream is not one (the interruption that broke it is on its way)."""
+        if self._broken:
+            self._stop_child()
+            return None
+        self._await(lambda: self._committed >= self._handed)
+        error = self.failure()
+        if error is None or self._reported:
+            return None
+        self._reported = True
+        return error
+
+    def close(self) -> StoreError | None:
+        """Let the child commit what it was handed and exit; returns a failure not yet raised, if any."""
+        if not (self._gone or self._broken):
+            self._out.append(memoryview(_frame(("stop",))))
+            self._await(lambda: False)  # until the child closes its end
+        failure = self.settle()
+        self._stop_child()
+        self._sock.close()
+        return failure
+
+    def _stop_child(self) -> None:
+        """Close our sending side (the child sees end of file after its whole messages) and reap it."""
+        with contextlib.suppress(OSError):
+            self._sock.shutdown(socket.SHUT_WR)
+        try:
+            self._process.wait(STOP_TIMEOUT)
+        except subprocess.TimeoutExpired:  # pragma: no cover - a child that neither commits nor fails
+            self._process.terminate()  # SIGTERM mid-transaction: the database rolls it back
+            self._process.wait(10)
+        self._gone = True
+
+
+# -- the writer process -----------------------------------------------------------------------------
+
+
+def _receive(sock: socket.socket) -> object | None:
+    """The next whole message, or None at end of file (a message cut short is dropped)."""
+    header = _read_exact(sock, HEADER.size)
+    if header is None:
+        return None
+    payload = _read_exact(sock, HEADER.unpack(header)[0])
+    return None if payload is None else pickle.loads(payload)
+
+
+def _read_exact(sock: socket.socket, size: int) -> bytearray | None:
+    buffer = bytearray(size)
+    view, got = memoryview(buffer), 0
+    while got < size:
+        try:
+            n = sock.recv_into(view[got:])
+        except OSError:
+            return None
+        if n == 0:
+            return None
+        got += n
+    return buffer
+
+
+def _reply(sock: socket.socket, message: tuple) -> bool:
+    try:
+        sock.sendall(_frame(message))
+        return True
+    except OSError:
+        return False
+
+
+def serve(sock: socket.socket) -> None:
+    """Commit each batch received, in order, one transaction each, until ("stop",) or end of file."""
+    url_text = _receive(sock)
+    if url_text is None:
+        return
+    url = make_url(url_text)
+    try:
+        engine = make_engine(url)
+        connection = engine.connect()
+    except StoreError as exc:
+        _reply(sock, ("error", 0, str(exc)))
+        return
+    except DATABASE_ERRORS as exc:
+        _reply(sock, ("error", 0, str(translate(exc, url, "connecting to"))))
+        return
+    try:
+        while True:
+            message = _receive(sock)
+            if message is None or message[0] == "stop":
+                return  # end of file: the main process is gone, or stopped sending after a cut message
+            _, seq, entries = message
+            try:
+                with connection.begin():
+                    write_entries(connection, entries)
+            except DATABASE_ERRORS as exc:
+                _reply(sock, ("error", seq, str(translate(exc, url, "writing iterations to"))))
+                return
+            except Exception as exc:  # noqa: BLE001 - whatever it is, the main process must hear of it
+                _reply(sock, ("error", seq, f"the background writer failed while writing iterations to "
+                                            f"{shown(url)}: {type(exc).__name__}: {exc}"))
+                return
+            if not _reply(sock, ("ok", seq)):
+                return
+    finally:
+        with contextlib.suppress(*DATABASE_ERRORS):
+            connection.close()
+        engine.dispose()
+
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides what an interruption means
+    with socket.socket(fileno=int(sys.argv[1])) as channel:
+        serve(channel)
