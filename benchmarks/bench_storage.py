@@ -6,7 +6,11 @@ Prints, for the issue's targets:
    raw ``sqlite3`` ``executemany`` of the same rows, already built, into the same schema, in the same
    process (target: writer >= 80% of raw);
 2. bytes per fired-rule row on disk;
-3. wall time of a default learning run with the trace stored versus not stored (target: <= 20%);
+3. wall time of a default learning run with the trace stored versus not stored (target: <= 20%), with
+   the in-process writer and with the background writer process (``open_store(..., background=True)``,
+   what ``truss-des run`` uses), the three interleaved in each repetition so both modes see the same
+   machine; opening and closing the store (schema check, starting and stopping the writer process) is
+   timed separately;
 4. time to fetch one iteration's fired rules from a database of 10 million fired-rule rows
    (target: < 10 ms). That database is built quickly by raw executemany into a temporary directory,
    copying the measured run's rows under new run ids — said so in the output.
@@ -93,22 +97,28 @@ def _has_dbstat(connection) -> bool:
         return False
 
 
-def run_overhead(directory: Path, repeat: int) -> tuple[float, float, int]:
-    """Best-of wall time of execute() on the default configuration without and with the store."""
+def run_overhead(directory: Path, repeat: int) -> tuple[dict[str, list[float]], dict[str, list[float]], int]:
+    """Wall times of execute() on the default configuration: not stored, stored in-process, stored by
+    the background writer; and the time to open plus close each kind of store."""
     config = build_config({})
-    plain, stored = [], []
+    runs: dict[str, list[float]] = {"plain": [], "in-process": [], "background": []}
+    lifetimes: dict[str, list[float]] = {"in-process": [], "background": []}
     fired = 0
     for k in range(repeat):
         started = time.perf_counter()
         execute(config)
-        plain.append(time.perf_counter() - started)
-        path = directory / f"run-{k}.db"
-        with open_store(path) as store:  # opening (creating the schema) is not part of the run
-            started = time.perf_counter()
-            result = execute(config, store)
-        stored.append(time.perf_counter() - started)
+        runs["plain"].append(time.perf_counter() - started)
+        for mode in ("in-process", "background"):
+            opened = time.perf_counter()
+            store = open_store(directory / f"run-{mode}-{k}.db", background=mode == "background")
+            started = time.perf_counter()  # opening (creating the schema) is not part of the run
+            result = execute(config, store)  # finish_run waits until the writer committed everything
+            runs[mode].append(time.perf_counter() - started)
+            closing = time.perf_counter()
+            store.close()
+            lifetimes[mode].append(time.perf_counter() - closing + started - opened)
         fired = result.fired_rules
-    return min(plain), min(stored), fired
+    return runs, lifetimes, fired
 
 
 def big_database(records, directory: Path, target_rows: int) -> tuple[Path, int, float]:
@@ -180,10 +190,15 @@ def main() -> None:
         print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%)")
         print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_rules b-tree pages / rows; "
               f"whole file {path.stat().st_size / rows:.1f})")
-        plain, stored, fired = run_overhead(directory, args.repeat)
-        print(f"run without store   : {plain:12.3f} s   (default configuration, {fired:,} fired rules)")
-        print(f"run with store      : {stored:12.3f} s")
-        print(f"storage overhead    : {stored / plain - 1:12.0%}      (target <= 20%)")
+        runs, lifetimes, fired = run_overhead(directory, args.repeat)
+        plain = min(runs["plain"])
+        print(f"run without store   : {plain:12.3f} s   (default configuration, {fired:,} fired rules; best of "
+              f"{args.repeat}, median {statistics.median(runs['plain']):.3f} s)")
+        for mode in ("in-process", "background"):
+            best, median = min(runs[mode]), statistics.median(runs[mode])
+            print(f"run, {mode + ' writer':18s}: {best:8.3f} s   overhead {best / plain - 1:4.0%} best, "
+                  f"{median / statistics.median(runs['plain']) - 1:4.0%} median  (target <= 20%; open + close "
+                  f"{min(lifetimes[mode]):.3f} s)")
         started = time.perf_counter()
         big, total, build = big_database(records, directory, args.rows)
         runs = -(-total // sum(r.fired_count for r in records))

@@ -79,7 +79,8 @@ def run(
         if store:
             from truss_des.db.store import open_store
 
-            with open_store(db) as sink:
+            # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
+            with open_store(db, background=True) as sink:
                 result = _learn(cfg, sink, quiet)
         else:
             result = _learn(cfg, None, quiet)
