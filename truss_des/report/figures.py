@@ -33,7 +33,7 @@ METADATA = {"svg": {"Date": None}, "png": {"Software": None}}
 STEPS_LABEL = "steps after learning"
 ITERATIONS_LABEL = "iterations until learning"
 HOSV_LABEL = "number of HOSVs"
-CROSS_LABEL = "no run converged (never got out of deadlock)"
+CROSS_LABEL = "no run converged (where the paper draws its cross)"
 RUNS_LABEL = "one run (bar: mean ± std over converged runs; k/n: runs converged)"
 
 
