@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proc_support import alive, children
 from db_support import dump, pg_schema_url, small_config
 
 from truss_des.db.store import open_store
@@ -163,28 +164,6 @@ def test_a_hand_over_cut_by_ctrl_c_leaves_whole_iterations_and_an_exact_count(tm
     stored = assert_whole_iterations(db)
     assert stored == list(range(1, len(stored) + 1)) and len(stored) <= 3
     assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", len(stored))]
-
-
-def children(pid: int) -> list[int]:
-    """Processes whose parent is ``pid`` (from /proc)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                found.append(int(entry.name))
-    return found
-
-
-def alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def start_run(db: Path) -> tuple[subprocess.Popen, list[int]]:

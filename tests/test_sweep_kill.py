@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proc_support import alive, children
 from sweep_support import assert_same_results, stored_runs
 
 from truss_des.sweep import run_sweep
@@ -40,27 +41,6 @@ def complete_runs(db: Path) -> int:
             return connection.execute("SELECT count(*) FROM runs WHERE status = 'complete'").fetchone()[0]
     except sqlite3.OperationalError:  # schema not created yet
         return 0
-
-
-def children(pid: int) -> list[int]:
-    """Processes whose parent is ``pid`` (the sweep's workers), from /proc."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            found.append(int(stat.parent.name))
-    return found
-
-
-def alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def start_and_kill(config: Path, db: Path, after_complete: int, sig: int, deadline: float = 60) -> tuple[int, list[int]]:
