@@ -11,7 +11,7 @@ the JEM together HOSV 0 takes the next beam.
 One triangle: beams 0 (0-1), 1 (0-2) in bay 0, beam 2 (1-2) in bay 1; vertex 0 needs beams 0, 1;
 vertex 1 needs 0, 2; vertex 2 needs 1, 2.
 
-Every step has two phases (see hosv.DecisionPhase): first every HOSV finishes the move it started
+Every step has two phases (see events.DecisionPhase): first every HOSV finishes the move it started
 in the previous step (arrivals, the connecting routine, the iteration's end), then every HOSV
 decides. So an HOSV always decides on the world after all of this instant's arrivals.
 

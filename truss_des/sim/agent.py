@@ -17,13 +17,14 @@ _BUFFER = 4096
 class Agent:
     """Rule strengths plus roulette selection over a precomputed state -> matching-rules table."""
 
-    __slots__ = ("id", "rule_set", "table", "strengths", "initial", "_rng", "_draws", "_next", "zero_uniform")
+    __slots__ = ("id", "rule_set", "table", "actions", "strengths", "initial", "_rng", "_draws", "_next", "zero_uniform")
 
     def __init__(self, hosv_id: int, rule_set: RuleSet, initial_strength: float, rng: np.random.Generator,
                  zero_strength: str = "uniform") -> None:
         self.id = hosv_id
         self.rule_set = rule_set
         self.table = rule_set.matching_table()
+        self.actions = tuple(rule.action for rule in rule_set.rules)
         self.strengths = rule_set.initial_strengths(initial_strength)
         self.initial = list(self.strengths)
         self._rng = rng
@@ -56,7 +57,11 @@ class Agent:
             if not self.zero_uniform:
                 return None
             return candidates[int(self._uniform() * len(candidates))]
-        threshold = self._uniform() * total
+        if self._next >= len(self._draws):  # _uniform(), written out: this is once per fired rule
+            self._draws = self._rng.random(_BUFFER).tolist()
+            self._next = 0
+        threshold = self._draws[self._next] * total
+        self._next += 1
         running = 0.0
         for rule in candidates:
             running += strengths[rule]

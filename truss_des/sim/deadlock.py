@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from truss_des.sim.hosv import BUILD, CONNECT, RETURN
 from truss_des.sim.records import DeadlockKind, DeadlockRecord, HosvWait
 
 if TYPE_CHECKING:
@@ -26,8 +27,6 @@ if TYPE_CHECKING:
 
 
 def _place(hosv: Hosv) -> str:
-    from truss_des.sim.hosv import BUILD
-
     world = hosv.world
     if hosv.position == 0:
         return "JEM"
@@ -40,8 +39,6 @@ def _place(hosv: Hosv) -> str:
 
 
 def _task(hosv: Hosv) -> str | None:
-    from truss_des.sim.hosv import BUILD, CONNECT, RETURN
-
     if hosv.task == BUILD:
         return f"build beam {hosv.target}"
     if hosv.task == CONNECT:
@@ -53,8 +50,6 @@ def _task(hosv: Hosv) -> str | None:
 
 def snapshot(hosv: Hosv) -> HosvWait:
     """What one HOSV is doing and waiting for, with the HOSVs that hold what it waits for."""
-    from truss_des.sim.hosv import BUILD
-
     world = hosv.world
     waiting_for = target = None
     since = None

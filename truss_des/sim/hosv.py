@@ -19,8 +19,10 @@ timeout that detects deadlock kind (c).
 from __future__ import annotations
 
 import simpy
+from simpy.events import PENDING
 
 from truss_des.sim.agent import Agent
+from truss_des.sim.events import DecisionPhase, FirstOf, Step
 from truss_des.sim.world import World
 
 BUILD, CONNECT, RETURN = 1, 2, 3
@@ -28,31 +30,12 @@ JEM, CONSTRUCTION, CONNECTING, SPACE = 0, 1, 2, 3
 TASK_NAMES = {BUILD: "build", CONNECT: "connect", RETURN: "return"}
 
 
-DECISION_PRIORITY = 2  # after every normal-priority event (arrivals, connections, the end) of the same instant
-
-
-class DecisionPhase(simpy.events.Event):
-    """An event that fires *now*, but after all normal-priority events of this instant.
-
-    Every step has two phases: first all HOSVs finish the moves of the previous step (arrivals, the
-    routine, releases), then — before anyone decides — every wait is checked against the deadlock
-    period (:meth:`World.deadlocked_now`), then they decide. Without this, an HOSV processed early at
-    time s could fire a rule before another HOSV's arrival at s completes the truss, and a fired rule
-    after the end would be reinforced. The iteration's end event is normal priority, so it always
-    comes before the decisions of its instant.
-    """
-
-    def __init__(self, env: simpy.Environment) -> None:
-        # what Event.__init__ and Timeout.__init__ do, without the extra call: one is made per fired rule
-        self.env = env
-        self.callbacks: list = []
-        self._ok = True
-        self._value = None
-        env.schedule(self, DECISION_PRIORITY)
-
-
 class Hosv:
     """One robot's body in one iteration, driven by its persistent :class:`Agent`."""
+
+    __slots__ = ("agent", "id", "world", "env", "every_step", "period", "actions", "position", "bay_request",
+                 "task", "target", "target_cell", "at_target", "carrying", "previous_action", "wait_since",
+                 "blocked_since", "blocked_bay", "signal", "fired")
 
     def __init__(self, agent: Agent, world: World, every_step: bool, period: int) -> None:
         self.agent = agent
@@ -61,7 +44,7 @@ class Hosv:
         self.env: simpy.Environment = world.env
         self.every_step = every_step
         self.period = period
-        self.actions = [rule.action for rule in agent.rule_set.rules]
+        self.actions = agent.actions
         self.position = 0
         self.bay_request: simpy.resources.resource.Request | None = None
         self.task: int | None = None
@@ -189,6 +172,18 @@ class Hosv:
 
     # --- movement through the corridor ---------------------------------------------------------
 
+    def _step_into(self, nxt: int, bay: int, request) -> None:
+        """Move to cell ``nxt``: leave the current bay (if any) and hold ``request``'s slot in ``bay``."""
+        world = self.world
+        old_bay = world.cell_bay[self.position]
+        if old_bay >= 0:
+            world.vacated(old_bay, self, self.bay_request)
+        self.bay_request = request
+        if bay >= 0:
+            world.occupied(bay, self)
+        self.position = nxt
+        self.blocked_since = self.blocked_bay = None
+
     def _move_one_cell(self, patience: float):
         """Move one cell toward the target (or settle in the current one); False if blocked."""
         env, world = self.env, self.world
@@ -201,20 +196,29 @@ class Hosv:
             if bay >= 0:
                 request = world.bays[bay].request()
                 if not request.triggered:
-                    if self.blocked_since is None:
-                        self.blocked_since, self.blocked_bay = start, bay
-                    yield request | env.timeout(patience)
-                    if not request.triggered:
-                        request.cancel()
-                        return False
-            old_bay = world.cell_bay[self.position]
-            if old_bay >= 0:
-                world.vacated(old_bay, self, self.bay_request)
-            self.bay_request = request
-            if bay >= 0:
-                world.occupied(bay, self)
-            self.position = nxt
-            self.blocked_since = self.blocked_bay = None
+                    return (yield from self._wait_for_slot(request, nxt, bay, patience))
+            self._step_into(nxt, bay, request)
+        remaining = start + 1 - env.now
+        if remaining > 0:
+            yield env.timeout(remaining)
+        if self.position == self.target_cell:
+            self._arrive()
+        return True
+
+    def _wait_for_slot(self, request, nxt: int, bay: int, patience: float):
+        """Wait at most ``patience`` for ``request``, a slot in the full ``bay``, then step in; False if none came.
+
+        This is the resource-contention timeout that detects deadlock kind (c).
+        """
+        env = self.env
+        start = env.now
+        if self.blocked_since is None:
+            self.blocked_since, self.blocked_bay = start, bay
+        yield FirstOf(env, request, env.timeout(patience))  # request | timeout
+        if not request.triggered:
+            request.cancel()
+            return False
+        self._step_into(nxt, bay, request)
         remaining = start + 1 - env.now
         if remaining > 0:
             yield env.timeout(remaining)
@@ -237,19 +241,71 @@ class Hosv:
         return performed and action != 0 and self.task is not None and not self.at_target
 
     def life(self):
-        """Every-step mode: one fired rule and one action per step."""
+        """Every-step mode: one fired rule and one action per step.
+
+        The hot loop of the whole tool (one pass per fired rule), so the common cases are written
+        out here rather than delegated: the once-per-instant deadlock check is skipped without a
+        call when another HOSV already made it, and a move into open space or into a bay with room
+        is done in place; only a move into a full bay goes through :meth:`_wait_for_slot`. The
+        events scheduled, their order and the trace are exactly those of the delegated form.
+        """
         env, world = self.env, self.world
         end = world.end
-        while not end.triggered:
+        choose, decide, record = self.agent.choose, self.decide, self.fired.append
+        actions = self.actions
+        cell_bay, bays = world.cell_bay, world.bays
+        beam_fixed, vertex_connected = world.beam_fixed, world.vertex_connected
+        while end._value is PENDING:  # not end.triggered, without the property call
             yield DecisionPhase(env)
-            if world.deadlocked_now():
+            now = env._now
+            if now == world.checked_at:
+                if end._value is not PENDING:
+                    return
+            elif world.deadlocked_now():
                 return
-            action, performed = self._fire()
-            if performed and action and self.task is not None and not self.at_target:
-                yield from self._move_one_cell(1)
+            # _fire() and sense(), written out
+            position = self.position
+            if position == 0:
+                location = connected = 0  # JEM
+            elif self.at_target:
+                if self.task == BUILD:
+                    location, connected = CONSTRUCTION, beam_fixed[self.target]
+                else:
+                    location, connected = CONNECTING, vertex_connected[self.target]
+            else:
+                location = SPACE
+                connected = 0
+            state = ((self.previous_action * 4 + location) * 2 + (world.stock > 0)) * 2 + connected
+            rule = choose(state)
+            action = 0 if rule is None else actions[rule]
+            performed = decide(action) if action else True
+            record((now, state, rule, action, performed, position))
+            if not performed:
+                self.previous_action = 0
+                self.blocked_since = self.blocked_bay = None
+                yield Step(env)
+                continue
+            self.previous_action = action
+            if action and self.task is not None and not self.at_target:
+                position = self.position
+                step = (self.target_cell > position) - (self.target_cell < position)
+                if step:
+                    nxt = position + step
+                    bay = cell_bay[nxt]
+                    if bay < 0:
+                        self._step_into(nxt, bay, None)
+                    else:
+                        request = bays[bay].request()
+                        if request._value is PENDING:  # the bay is full: wait for a slot, at most one step
+                            yield from self._wait_for_slot(request, nxt, bay, 1)
+                            continue
+                        self._step_into(nxt, bay, request)
+                yield Step(env)
+                if self.position == self.target_cell:
+                    self._arrive()
             else:
                 self.blocked_since = self.blocked_bay = None
-                yield env.timeout(1)
+                yield Step(env)
 
     def life_at_decision_points(self):
         """Decision-point mode: a rule fires at the JEM, on arrival, and when a wait ends."""

@@ -16,6 +16,8 @@ import time
 from collections import Counter, deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import lru_cache, partial
+from itertools import repeat
 
 import numpy as np
 import simpy
@@ -31,7 +33,7 @@ from truss_des.sim.truss import Truss
 from truss_des.sim.world import World
 
 _STATES = [(p, loc, rem, con) for p in range(4) for loc in range(4) for rem in range(2) for con in range(2)]
-_new_fired = tuple.__new__  # FiredRule(*fields) without the keyword-argument machinery
+_new_fired = partial(tuple.__new__, FiredRule)  # FiredRule(*fields) without a Python call per row
 
 
 def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> list[Agent]:
@@ -118,21 +120,37 @@ def _sequence_deltas(config: Config, episode: Episode, hosv: Hosv, n: int) -> li
         wait = episode.deadlock.waits[hosv.id]
         if wait.waiting_for is None:
             return [0.0] * n
-    return deadlock_deltas(learning.method, n, learning.R, learning.G, learning.half)
+    return _deadlock_deltas(learning.method, n, learning.R, learning.G, learning.half)
+
+
+@lru_cache(maxsize=4096)
+def _deadlock_deltas(method: str, n: int, R: float, G: float, half: str) -> tuple[float, ...]:
+    """Eqs. 2-6 depend on the sequence length alone within a run: each length is computed once."""
+    return tuple(deadlock_deltas(method, n, R, G, half))
 
 
 def reinforce(config: Config, episode: Episode) -> tuple[FiredRule, ...]:
-    """Apply each HOSV's reinforcement to its own fired sequence; return the annotated trace."""
+    """Apply each HOSV's reinforcement to its own fired sequence; return the annotated trace.
+
+    There is one record per fired rule (millions in a sweep), so the records are assembled column
+    by column: the fired entries are transposed, the strengths updated by :func:`apply_updates`, and
+    the rows zipped back together and made :class:`FiredRule` without a Python call per row.
+    """
     records: list[FiredRule] = []
+    clip = config.learning.clip
     for hosv in episode.hosvs:
+        fired = hosv.fired
+        if not fired:
+            continue
         deltas = _deltas(config, episode, hosv)
-        rule_ids = [entry[2] for entry in hosv.fired]
-        updates = apply_updates(hosv.agent.strengths, rule_ids, deltas, config.learning.clip)
-        for order, ((now, state, rule, action, performed, position), delta, (before, after)) in enumerate(
-            zip(hosv.fired, deltas, updates), start=1
-        ):
-            records.append(_new_fired(FiredRule, (hosv.id, order, now) + _STATES[state] + (
-                rule, action, performed, position, before, delta if rule is not None else 0.0, after)))
+        times, states, rule_ids, actions, performed, positions = zip(*fired)
+        before, after = zip(*apply_updates(hosv.agent.strengths, rule_ids, deltas, clip))
+        if None in rule_ids:  # a firing without a rule received nothing
+            deltas = [0.0 if rule is None else delta for rule, delta in zip(rule_ids, deltas)]
+        previous, location, remain, connected = zip(*map(_STATES.__getitem__, states))
+        records.extend(map(_new_fired, zip(
+            repeat(hosv.id), range(1, len(fired) + 1), times, previous, location, remain, connected,
+            rule_ids, actions, performed, positions, before, deltas, after)))
     return tuple(records)
 
 

@@ -58,12 +58,15 @@ def apply_updates(
     A firing with no rule (``None``: nothing matched) changes nothing.
     """
     result = []
+    append = result.append
     for rule_id, delta in zip(rule_ids, deltas, strict=True):
         if rule_id is None:
-            result.append((0.0, 0.0))
+            append((0.0, 0.0))
             continue
         before = strengths[rule_id]
-        after = clipped(before + delta, clip)
+        after = before + delta
+        if clip:  # clipped(), written out: this runs once per fired rule
+            after = 0.0 if after < 0.0 else 1.0 if after > 1.0 else after
         strengths[rule_id] = after
-        result.append((before, after))
+        append((before, after))
     return result

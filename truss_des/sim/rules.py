@@ -9,6 +9,7 @@ rules that match it. Rule files are TOML (``docs/model.md`` shows the format); t
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 from importlib import resources
@@ -50,14 +51,22 @@ class RuleSet:
     rules: tuple[Rule, ...]
 
     def matching_table(self) -> tuple[tuple[int, ...], ...]:
-        """For each concrete state index, the ids of the rules whose condition matches it."""
-        table = []
-        for state in itertools.product(*(range(size) for size in FIELD_RANGES)):
-            table.append(tuple(i for i, rule in enumerate(self.rules) if rule.matches(state)))
-        return tuple(table)
+        """For each concrete state index, the ids of the rules whose condition matches it.
+
+        Computed once per rule set (it is immutable), not once per HOSV and run.
+        """
+        return _matching_table(self.rules)
 
     def initial_strengths(self, default: float) -> list[float]:
         return [default if rule.strength is None else rule.strength for rule in self.rules]
+
+
+@functools.lru_cache(maxsize=64)
+def _matching_table(rules: tuple[Rule, ...]) -> tuple[tuple[int, ...], ...]:
+    table = []
+    for state in itertools.product(*(range(size) for size in FIELD_RANGES)):
+        table.append(tuple(i for i, rule in enumerate(rules) if rule.matches(state)))
+    return tuple(table)
 
 
 def parse_condition(text: str, where: str) -> Condition:

@@ -30,6 +30,10 @@ if TYPE_CHECKING:
 class World:
     """Truss progress, claims on locations, bays as resources, and the iteration's end event."""
 
+    __slots__ = ("env", "truss", "stock", "beam_claim", "beam_placed", "beam_fixed", "vertex_claim",
+                 "vertex_connected", "connected_count", "bay_cells", "cell_bay", "bays", "bay_users", "hosvs",
+                 "end", "deadlock_by", "checked_at")
+
     def __init__(self, env: simpy.Environment, config: Config, truss: Truss) -> None:
         self.env = env
         self.truss = truss
@@ -51,7 +55,7 @@ class World:
         self.hosvs: list[Hosv] = []
         self.end = env.event()
         self.deadlock_by: Hosv | None = None
-        self._checked_at: float = -1
+        self.checked_at: float = -1  # the instant of the last deadlock check (one per instant)
 
     # --- claims: left-to-right build order (section 3.2.1) -------------------------------------
 
@@ -135,14 +139,18 @@ class World:
         expired wait in HOSV order is the one recorded as having detected it.
         """
         now = self.env.now
-        if now == self._checked_at:
+        if now == self.checked_at:
             return self.end.triggered
-        self._checked_at = now
+        self.checked_at = now
         for hosv in self.hosvs:
-            for since in (hosv.wait_since, hosv.blocked_since):
-                if since is not None and now - since >= hosv.period:
-                    self.declare_deadlock(hosv)
-                    return True
+            since = hosv.wait_since
+            if since is not None and now - since >= hosv.period:
+                self.declare_deadlock(hosv)
+                return True
+            since = hosv.blocked_since
+            if since is not None and now - since >= hosv.period:
+                self.declare_deadlock(hosv)
+                return True
         return False
 
     def declare_deadlock(self, hosv: Hosv) -> None:
