@@ -26,3 +26,13 @@ def alive(pid: int) -> bool:
     """True while ``pid`` runs (a zombie waiting to be reaped counts as gone)."""
     fields = _stat_fields(Path(f"/proc/{pid}"))
     return fields is not None and fields[0] != "Z"
+
+
+def in_group(pgid: int) -> list[int]:
+    """Running processes (zombies aside) of process group ``pgid``."""
+    found = []
+    for entry in Path("/proc").glob("[0-9]*"):
+        fields = _stat_fields(entry)
+        if fields is not None and fields[0] != "Z" and int(fields[2]) == pgid:
+            found.append(int(entry.name))
+    return found

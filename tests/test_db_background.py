@@ -131,6 +131,30 @@ def test_ctrl_c_in_a_run_stores_every_iteration_handed_over_and_says_interrupted
     assert assert_whole_iterations(db) == [1, 2, 3, 4, 5]
 
 
+def test_sigint_and_sigterm_sent_to_the_writer_process_itself_change_nothing(tmp_path):
+    """SIGINT and SIGTERM straight to the writer process — while it starts (importing) and mid-run — are
+    ignored: the run completes with every iteration stored whole, and the writer exits at close()."""
+    db = tmp_path / "ignored.db"
+    config = small_config()
+    records, _ = learn(config)
+    with open_store(db, background=True, batch_rows=1) as store:
+        process = store._background._process
+        for sig in (signal.SIGINT, signal.SIGTERM):  # at once: it is still starting up
+            os.kill(process.pid, sig)
+        run_id = store.begin_run(config)
+        for record in records:
+            store.add_iteration(run_id, record)
+            if record.number == 2:
+                store.flush()  # committed by the writer, which is running by now
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    os.kill(process.pid, sig)
+        store.finish_run(run_id, None, "complete", 0.1)
+        assert process.poll() is None
+    assert process.returncode == 0
+    assert rows(db, "SELECT status FROM runs") == [("complete",)]
+    assert assert_whole_iterations(db) == [record.number for record in records]
+
+
 class CutSocket:
     """The store's socket, except that the next send writes half its bytes and then Ctrl-C arrives."""
 

@@ -3,12 +3,15 @@
 ``benchmarks/soak_sweep.py`` kills a real ``truss-des sweep`` with SIGKILL 25 times and resumes it;
 its figures must all be zero. ``truss-des run`` and ``truss-des sweep`` stopped with SIGINT or SIGTERM
 must exit 130, print no traceback, and leave an ``interrupted`` row whose iteration count matches the
-iterations stored, in a database that passes ``PRAGMA integrity_check``.
+iterations stored, in a database that passes ``PRAGMA integrity_check`` — whether the signal goes to the
+command's process alone, to its whole process group (``kill -TERM -<pgid>``, Ctrl-C in a terminal), or to
+every one of its processes, its background writer included (``pkill``, systemd stopping a cgroup).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sqlite3
 import subprocess
@@ -17,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+from proc_support import alive, children, in_group
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = str(Path(sys.executable).with_name("truss-des"))
@@ -97,3 +101,77 @@ def test_sweep_stops_cleanly_with_130_and_interrupted_runs(tmp_path, sig):
     assert len(rows) <= 2
     for _, iterations, stored in rows:
         assert iterations is None or iterations == stored
+
+
+def _start_storing_run(db: Path) -> subprocess.Popen:
+    """A `truss-des run` in a session (and process group) of its own, once its writer process has
+    committed at least two batches of iterations (polled, so the signal lands in the steady state)."""
+    process = subprocess.Popen([EXE, "run", "--db", str(db), *ENDLESS], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 60
+    first = 0
+    while process.poll() is None and time.monotonic() < deadline:
+        stored = _stored_iterations(db)
+        if first == 0:
+            first = stored
+        elif stored > first:
+            break
+        time.sleep(0.02)
+    assert process.poll() is None, process.communicate()
+    assert _stored_iterations(db) > first > 0, "no iterations stored within 60 s"
+    return process
+
+
+def _assert_stopped_cleanly(process: subprocess.Popen, db: Path, writers: list[int]) -> None:
+    """Exit 130, no traceback, 'interrupted' with iterations = the rows stored, every stored iteration
+    whole and numbered 1..n, and neither the writer nor anything else of the process group left."""
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err and "error" not in err, err
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert connection.execute(
+            "SELECT count(*) FROM iterations i WHERE i.fired_count != (SELECT count(*) FROM fired_rules f "
+            "WHERE f.run_id = i.run_id AND f.iteration = i.number)").fetchone()[0] == 0, "a half-stored iteration"
+        numbers = [n for (n,) in connection.execute("SELECT number FROM iterations ORDER BY number")]
+    assert numbers == list(range(1, len(numbers) + 1)) and numbers
+    [(status, iterations, stored)] = _rows(db)
+    assert status == "interrupted" and iterations == stored == len(numbers)
+    deadline = time.monotonic() + 5
+    while (in_group(process.pid) or any(alive(pid) for pid in writers)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not in_group(process.pid) and not [pid for pid in writers if alive(pid)], "processes left behind"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_run_stopped_by_a_signal_to_its_process_group_exits_130_with_every_iteration_stored(tmp_path, sig):
+    """`kill -TERM -<pgid>` / `kill -INT -<pgid>` (what Ctrl-C in a terminal does) of a storing `truss-des
+    run` behaves like the signal to the main process alone: the writer process keeps committing until the
+    main process stops it, exit 130, the run 'interrupted' with exactly the stored iterations, none cut."""
+    db = tmp_path / "group.db"
+    process = _start_storing_run(db)
+    writers = children(process.pid)
+    assert len(writers) == 1, writers
+    os.killpg(process.pid, sig)
+    _assert_stopped_cleanly(process, db, writers)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_run_stopped_by_a_signal_to_each_of_its_processes_exits_130_with_every_iteration_stored(tmp_path, sig):
+    """The same signal sent to the writer process first and then to the main process (``pkill``, systemd
+    stopping the cgroup, a batch scheduler ending the job): the writer ignores it and goes on committing,
+    and the outcome is the same as above — not exit 3 with the writer's queued iterations lost."""
+    db = tmp_path / "every.db"
+    process = _start_storing_run(db)
+    writers = children(process.pid)
+    assert len(writers) == 1, writers
+    for pid in writers:
+        os.kill(pid, sig)
+    before, deadline = _stored_iterations(db), time.monotonic() + 30
+    while _stored_iterations(db) <= before and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)  # the writer survived the signal: it commits the next batch
+    assert process.poll() is None and _stored_iterations(db) > before, process.communicate()
+    os.kill(process.pid, sig)
+    _assert_stopped_cleanly(process, db, writers)

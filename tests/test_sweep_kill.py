@@ -3,11 +3,13 @@
 The sweep runs as ``.venv/bin/truss-des sweep`` in a subprocess with two worker processes, exactly as
 a user runs it. After every kill the same command is run again; at the end every run must be stored
 exactly once, complete, with results identical to an uninterrupted sweep, and SQLite must report the
-file intact.
+file intact. SIGINT and SIGTERM are sent to the sweep process alone and to its whole process group (the
+workers included, as Ctrl-C in a terminal does).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sqlite3
 import subprocess
@@ -16,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from proc_support import alive, children
+from proc_support import alive, children, in_group
 from sweep_support import assert_same_results, stored_runs
 
 from truss_des.sweep import run_sweep
@@ -111,3 +113,78 @@ def test_sigint_then_sigterm_exit_130_and_the_same_command_then_completes_the_sw
     done = subprocess.run(command(config, db), capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert_same_results(db, reference)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_to_the_whole_process_group_exits_130_keeps_finished_runs_and_resumes(tmp_path, reference, sig):
+    """`kill -INT/-TERM -<pgid>` of a sweep in a session of its own, once 2 of its 12 runs are stored:
+    exit 130, those runs complete, the others at most 'interrupted' (with their stored count), no worker
+    or other process of the group left; the same command then completes the sweep identically."""
+    config = tmp_path / "sweep.toml"
+    config.write_text(TOML)
+    db = tmp_path / "group.db"
+    process = subprocess.Popen(command(config, db), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    deadline = time.monotonic() + 60
+    while complete_runs(db) < 2 and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    workers = children(process.pid)
+    assert process.poll() is None and complete_runs(db) < 12, "the sweep finished before it could be stopped"
+    assert len(workers) >= 2, workers
+    os.killpg(process.pid, sig)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr, stderr
+    assert_gone(workers)
+    assert_gone(in_group(process.pid))
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        stopped = connection.execute("SELECT status, iterations, (SELECT count(*) FROM iterations i "
+                                     "WHERE i.run_id = runs.id) FROM runs").fetchall()
+    assert {status for status, _, _ in stopped} <= {"complete", "interrupted"}, stopped
+    assert 2 <= sum(status == "complete" for status, _, _ in stopped) < 12, stopped
+    for status, iterations, stored in stopped:
+        assert iterations is None or iterations == stored, stopped
+    done = subprocess.run(command(config, db), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "0 failed" in done.stdout and "reused" in done.stdout
+    runs = stored_runs(db)
+    assert len(runs) == 12 and {row["status"] for row in runs.values()} == {"complete"}
+    assert_same_results(db, reference)
+
+
+WORKER_CLOSES = """
+import sys
+from truss_des.db.engine import make_engine
+from truss_des.sweep.worker import init_worker
+from sqlalchemy.engine import make_url
+
+init_worker()
+engine = make_engine(make_url(sys.argv[1]))
+for error in (KeyboardInterrupt, ValueError):
+    def do_close(connection, error=error):
+        connection.close()
+        raise error("raised while closing")
+    engine.dialect.do_close = do_close
+    connection = engine.connect()
+    try:
+        connection.close()
+    except BaseException as exc:
+        print(type(exc).__name__, "propagated")
+    else:
+        print(error.__name__, "swallowed")
+"""
+
+
+def test_a_worker_does_not_log_its_stop_signal_landing_in_a_connection_close_as_an_error(tmp_path):
+    """SIGTERM's KeyboardInterrupt inside SQLAlchemy's connection close (its pool logs any exception there
+    with a traceback, and re-raises a KeyboardInterrupt) still stops the worker but prints nothing; a real
+    error there is still logged."""
+    done = subprocess.run([sys.executable, "-c", WORKER_CLOSES, f"sqlite:///{tmp_path / 'w.db'}"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    # SQLAlchemy re-raises what is not an Exception and only logs the rest
+    assert done.stdout.split("\n")[:2] == ["KeyboardInterrupt propagated", "ValueError swallowed"], done.stdout
+    assert "KeyboardInterrupt" not in done.stderr, done.stderr
+    assert "Exception closing connection" in done.stderr and "ValueError: raised while closing" in done.stderr

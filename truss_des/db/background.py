@@ -25,12 +25,19 @@ was busy with the child, which cost more than SQLite did. So messages are queued
 with non-blocking ``send``/``recv`` at each store call (a queue that grows beyond
 ``MAX_QUEUED_BYTES`` waits for the child). The simulation never waits for the child to start up.
 
-Interruptions: the child runs in a session of its own and ignores SIGINT, so a Ctrl-C in the terminal
-reaches only the main process, which decides what it means. A KeyboardInterrupt that lands inside the
-bookkeeping of a transfer marks the stream *broken*: the store then closes its sending side, the child
+Interruptions: the main process alone decides what SIGINT and SIGTERM mean. The child runs in a session
+of its own, so a Ctrl-C in the terminal or a ``kill -TERM -<pgid>`` of the command's process group never
+reaches it, and it ignores both signals, so one sent to every process of the command (``pkill``, systemd
+stopping a service's cgroup, a batch scheduler ending a job) does not kill it either: the main process
+marks the run interrupted after the child has committed what it was handed. The child starts with both
+signals blocked (they are blocked around its start in the main process; the mask is inherited through
+``exec``), so one arriving while it imports is discarded, not fatal. A KeyboardInterrupt that lands
+inside the bookkeeping of a transfer marks the stream *broken*: the store then closes its sending side, the child
 commits the whole messages it has and exits at the cut one, and the run's ``iterations`` is counted
 from what is stored. The child exits, writing nothing more, whenever its socket reaches end of file,
-so a main process killed with SIGKILL leaves neither a writer process nor a half batch behind.
+so a main process killed with SIGKILL leaves neither a writer process nor a half batch behind. To stop a
+writer by hand, SIGKILL it: its transaction in progress is rolled back, and the main process reports the
+batches it had not committed as a StoreError.
 """
 
 from __future__ import annotations
@@ -55,7 +62,8 @@ from truss_des.errors import StoreError
 
 HEADER = struct.Struct("!Q")
 MAX_QUEUED_BYTES = 64 * 2**20  # pickled batches not yet taken by the child; beyond that the run waits
-STOP_TIMEOUT = 120.0  # seconds close() waits for the child to commit and exit before terminating it
+STOP_TIMEOUT = 120.0  # seconds close() waits for the child to commit and exit before killing it
+STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}  # what the child ignores: the main process decides
 
 
 def _frame(message: object) -> bytes:
@@ -69,6 +77,10 @@ class BackgroundWriter:
     def __init__(self, url: URL) -> None:
         self._url = url
         ours, theirs = socket.socketpair()
+        # blocked, not ignored, in this thread while the child starts: a signal for this process waits
+        # until the unblock below (or goes to another thread), and the child inherits the mask through
+        # exec, so it cannot die of one before it ignores them (_ignore_stop_signals)
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
             self._process = subprocess.Popen(
                 [sys.executable, "-m", "truss_des.db.background", str(theirs.fileno())], pass_fds=(theirs.fileno(),),
@@ -78,6 +90,7 @@ class BackgroundWriter:
             raise
         finally:
             theirs.close()  # only the child holds its end: its exit is our end of file, and ours its
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         ours.setblocking(False)
         self._sock = ours
         self._out: deque[memoryview] = deque([memoryview(_frame(url.render_as_string(hide_password=False)))])
@@ -232,7 +245,7 @@ class BackgroundWriter:
         try:
             self._process.wait(STOP_TIMEOUT)
         except subprocess.TimeoutExpired:  # pragma: no cover - a child that neither commits nor fails
-            self._process.terminate()  # SIGTERM mid-transaction: the database rolls it back
+            self._process.kill()  # SIGKILL (it ignores SIGTERM) mid-transaction: the database rolls it back
             self._process.wait(10)
         self._gone = True
 
@@ -310,7 +323,14 @@ def serve(sock: socket.socket) -> None:
         engine.dispose()
 
 
+def _ignore_stop_signals() -> None:
+    """Ignore SIGINT and SIGTERM, then unblock them: one that arrived during start-up is discarded."""
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
 if __name__ == "__main__":
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides what an interruption means
+    _ignore_stop_signals()  # the main process decides what an interruption means
     with socket.socket(fileno=int(sys.argv[1])) as channel:
         serve(channel)

@@ -22,6 +22,7 @@ swallowed.
 from __future__ import annotations
 
 import atexit
+import logging
 import multiprocessing
 import os
 import shutil
@@ -117,16 +118,28 @@ def _stop_requested(record, run) -> None:  # noqa: ARG001 - execute's on_iterati
         raise KeyboardInterrupt
 
 
+def _not_our_interrupt(record: logging.LogRecord) -> bool:
+    """SQLAlchemy logs an exception raised while it closes a connection, traceback and all, and then
+    re-raises it; SIGTERM's KeyboardInterrupt lands there often (each SQLite transaction closes its
+    connection) and is handled like anywhere else, so it is not logged as an error."""
+    return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
+
+
 def init_worker() -> None:
     """Process-pool initializer: the sweep process alone decides when to stop.
 
     Ctrl-C reaches the whole process group; workers ignore it and wait for the sweep process to
     send SIGTERM, so a run is either finished or marked interrupted, never abandoned half-way by a
-    race. On Linux a worker also gets SIGTERM when the sweep process dies (even by ``kill -9``), so
-    no orphan keeps computing a run nobody will collect.
+    race. A SIGTERM to the whole process group reaches them directly and ends the same way. On Linux
+    a worker also gets SIGTERM when the sweep process dies (even by ``kill -9``), so no orphan keeps
+    computing a run nobody will collect.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
+    from sqlalchemy.pool import NullPool, QueuePool  # the pools of the store's engines (truss_des.db.engine)
+
+    for pool in (NullPool, QueuePool):
+        logging.getLogger(f"{pool.__module__}.{pool.__name__}").addFilter(_not_our_interrupt)
     if sys.platform.startswith("linux"):
         try:
             import ctypes
