@@ -6,12 +6,14 @@ then times, in the same process, a bare SimPy loop — N processes each yielding
 in a loop — that processes the same number of events. The ratio of the model's wall time to the
 bare loop's is the figure of merit; the target is at most 2x.
 
-The event count comes from a run with ``count_events=True``; the model's wall time is the best of
+The event count comes from a run with ``count_events=True``; the model's time is the best of
 ``--repeat`` runs without counting (the trajectory is identical: a run is a function of its
-configuration). The model's time is split into the SimPy iteration (``simulate``) and the rest
-(reinforcement and building the typed records).
+configuration), taken alternately with the bare loop so that a change in the machine's load falls
+on both. Wall time is the figure of merit; CPU time (``time.process_time``) is printed beside it
+because on a shared machine it is the steadier of the two. The model's time is split into the SimPy
+iteration (``simulate``) and the rest (reinforcement and building the typed records).
 
-    python benchmarks/bench_simulation.py [--iterations 300] [--method e] [--seed 0] [--profile]
+    python benchmarks/bench_simulation.py [--iterations 300] [--method e] [--seed 0] [--repeat 7] [--profile]
 """
 
 from __future__ import annotations
@@ -59,8 +61,8 @@ def count_model_events(config: Config) -> tuple[int, int, int]:
     return iterations, fired, events
 
 
-def time_model(config: Config) -> tuple[float, float]:
-    """Wall time of the whole run and the part spent inside ``simulate`` (the SimPy iterations)."""
+def time_model(config: Config) -> tuple[float, float, float]:
+    """Wall time of the whole run, its CPU time, and the wall time spent inside ``simulate``."""
     original = learner.simulate
     spent = 0.0
 
@@ -74,18 +76,19 @@ def time_model(config: Config) -> tuple[float, float]:
 
     learner.simulate = timed  # wraps, does not change, the model: LearningRun.step calls it by name
     try:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         for _ in LearningRun(config):
             pass
-        return time.perf_counter() - start, spent
+        return time.perf_counter() - start, time.process_time() - cpu, spent
     finally:
         learner.simulate = original
 
 
-def bare_simpy(processes: int, events: int, counting: bool = False) -> tuple[float, int]:
+def bare_simpy(processes: int, events: int, counting: bool = False) -> tuple[float, float, int]:
     """Time ``processes`` SimPy processes looping over ``env.timeout(1)`` until ``events`` are processed.
 
-    Each process contributes its start event, its timeouts and its own termination event.
+    Returns wall time, CPU time and the events processed: each process contributes its start
+    event, its timeouts and its own termination event.
     """
     per_process = max(1, math.ceil(events / processes) - 2)
     env = CountingEnvironment() if counting else simpy.Environment()
@@ -96,33 +99,45 @@ def bare_simpy(processes: int, events: int, counting: bool = False) -> tuple[flo
 
     for _ in range(processes):
         env.process(loop(env, per_process))
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     env.run()
-    return time.perf_counter() - start, getattr(env, "processed", processes * (per_process + 2))
+    return (time.perf_counter() - start, time.process_time() - cpu,
+            getattr(env, "processed", processes * (per_process + 2)))
 
 
-def best_of(repeat: int, measure: Callable[[], tuple]) -> tuple:
-    return min((measure() for _ in range(repeat)), key=lambda result: result[0])
+def interleaved(repeat: int, model: Callable[[], tuple], bare: Callable[[], tuple]) -> tuple[list, list]:
+    """``repeat`` pairs of (model, bare) measurements taken alternately, so drift in the machine's
+    load falls on both sides alike."""
+    models, bares = [], []
+    for _ in range(repeat):
+        models.append(model())
+        bares.append(bare())
+    return models, bares
 
 
 def measure(hosv: int, args: argparse.Namespace) -> None:
     config = configuration(hosv, args.iterations, args.method, args.seed)
     iterations, fired, events = count_model_events(config)
-    wall, simulate = best_of(args.repeat, lambda: time_model(config))
-    _, bare_events = bare_simpy(hosv, events, counting=True)
-    bare, _ = best_of(args.repeat, lambda: bare_simpy(hosv, events))
-    ratio = wall / bare
-    sim_ratio = simulate / bare
+    _, _, bare_events = bare_simpy(hosv, events, counting=True)
+    models, bares = interleaved(args.repeat, lambda: time_model(config), lambda: bare_simpy(hosv, events))
+    wall, cpu, simulate = min(models)
+    bare_wall = min(b[0] for b in bares)
+    bare_cpu = min(b[1] for b in bares)
+    ratio, cpu_ratio = wall / bare_wall, min(m[1] for m in models) / bare_cpu
+    pairs = sorted(m[0] / b[0] for m, b in zip(models, bares))
     print(f"\n{hosv} HOSVs, method ({args.method}), seed {args.seed}: {iterations} iterations, "
-          f"{fired} fired rules, {events} SimPy events")
+          f"{fired} fired rules, {events} SimPy events; best of {args.repeat} interleaved repeats")
     print(f"  iterations/s                 {iterations / wall:12,.0f}")
     print(f"  fired rules/s                {fired / wall:12,.0f}")
     print(f"  SimPy events per fired rule  {events / fired:12.3f}")
     print(f"  model wall time              {wall:12.3f} s   (simulate {simulate:.3f} s, "
-          f"reinforce + records {wall - simulate:.3f} s)")
-    print(f"  bare SimPy: {bare_events} events in {bare:.3f} s = {bare_events / bare:,.0f} events/s")
-    print(f"  model / bare SimPy           {ratio:12.2f}x  (simulate only: {sim_ratio:.2f}x)  "
+          f"reinforce + records {wall - simulate:.3f} s; CPU {cpu:.3f} s)")
+    print(f"  bare SimPy: {bare_events} events in {bare_wall:.3f} s = {bare_events / bare_wall:,.0f} events/s "
+          f"(CPU {bare_cpu:.3f} s)")
+    print(f"  model / bare SimPy, wall     {ratio:12.2f}x  (simulate only: {simulate / bare_wall:.2f}x; "
+          f"pairwise {pairs[0]:.2f}-{pairs[-1]:.2f}x, median {pairs[len(pairs) // 2]:.2f}x)  "
           f"target <= {TARGET_RATIO:g}x: {'met' if ratio <= TARGET_RATIO else 'NOT met'}")
+    print(f"  model / bare SimPy, CPU      {cpu_ratio:12.2f}x")
     if args.profile:
         profile(config, args.top)
 
@@ -145,7 +160,8 @@ def main() -> None:
     parser.add_argument("--method", default="e", choices="abcde", help="deadlock method (default e)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--hosv", type=int, nargs="+", default=[5, 10], help="team sizes (default 5 10)")
-    parser.add_argument("--repeat", type=int, default=3, help="timed repeats, best kept (default 3)")
+    parser.add_argument("--repeat", type=int, default=7,
+                        help="interleaved model/bare repeats, best of each kept (default 7)")
     parser.add_argument("--profile", action="store_true", help="also profile each run with cProfile")
     parser.add_argument("--top", type=int, default=20, help="functions to show when profiling")
     args = parser.parse_args()

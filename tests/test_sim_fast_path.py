@@ -84,12 +84,9 @@ def test_the_comparison_can_tell_a_different_event_order(monkeypatch):
     data = CASES["10 HOSVs, method c"] | {"convergence": {"max_iterations": 40}}
     fast = run(data)
 
-    class EarlyDecision(simpy.events.Event):
-        def __init__(self, env: simpy.Environment) -> None:
-            super().__init__(env)
-            self._ok = True
-            self._value = None
-            env.schedule(self, simpy.events.NORMAL)
+    class EarlyDecision(events.DecisionPhase):
+        PRIORITY = simpy.events.NORMAL
 
     monkeypatch.setattr(hosv, "DecisionPhase", EarlyDecision)
+    monkeypatch.setattr(hosv, "DECISION_PRIORITY", simpy.events.NORMAL)
     assert run(data) != fast

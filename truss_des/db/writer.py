@@ -2,8 +2,9 @@
 
 A default run fires ~60 000 rules in well under a second of simulation, so one ORM object (or one
 INSERT round trip) per row would cost more than the simulation itself. Instead each iteration is
-turned into plain tuples with C-level attribute getters, kept in a buffer, and written in one
-transaction per batch through the DBAPI's ``executemany``. Fired-rule rows go as multi-row
+kept in a buffer as plain tuples — its fired rules as the columns the simulation produced, zipped
+into rows only when written — and written in one transaction per batch through the DBAPI's
+``executemany``. Fired-rule rows go as multi-row
 ``INSERT ... VALUES (...), (...)`` statements (100 rows each), which on SQLite roughly halves the
 per-row cost of executemany by amortising statement reset and the GIL round trip.
 
@@ -15,7 +16,7 @@ completed, and the run's status says how far it got.
 from __future__ import annotations
 
 import time
-from itertools import chain
+from itertools import chain, repeat
 from typing import Any
 
 from sqlalchemy import Connection, insert
@@ -42,9 +43,13 @@ def iteration_row(run_id: int, record: IterationRecord) -> tuple:
 
 
 def fired_rows(run_id: int, record: IterationRecord) -> list[tuple]:
-    """A FiredRule is a named tuple in the table's column order: a row is the key plus the record."""
-    key = (run_id, record.number)
-    return [key + fired for fired in record.fired]
+    """The iteration's fired-rule rows: the key, then the trace's columns (in the table's order)."""
+    return rows_of(run_id, record.number, record.fired_columns)
+
+
+def rows_of(run_id: int, number: int, columns: tuple[tuple, ...]) -> list[tuple]:
+    n = len(columns[0])
+    return list(zip(repeat(run_id, n), repeat(number, n), *columns))
 
 
 def deadlock_rows(run_id: int, record: IterationRecord) -> tuple[list[tuple], list[tuple]]:
@@ -70,14 +75,19 @@ class TraceWriter:
     def __init__(self, batch_rows: int = 50_000, batch_seconds: float = 2.0) -> None:
         self.batch_rows = batch_rows
         self.batch_seconds = batch_seconds
-        self._pending: list[tuple[tuple, list[tuple], list[tuple], list[tuple]]] = []
+        self._pending: list[tuple[tuple, tuple[tuple, ...], list[tuple], list[tuple]]] = []
         self._pending_rows = 0
         self._since = time.monotonic()
 
     def add(self, run_id: int, record: IterationRecord) -> None:
-        """Convert one iteration to rows and buffer it (one append: never half-buffered)."""
+        """Buffer one iteration (one append: never half-buffered).
+
+        Its fired rules stay columns until :func:`write_entries` makes them rows: columns are what
+        a background writer is sent (much cheaper to pickle than rows), and it builds the rows on
+        its own core.
+        """
         heads, waits = deadlock_rows(run_id, record)
-        self._pending.append((iteration_row(run_id, record), fired_rows(run_id, record), heads, waits))
+        self._pending.append((iteration_row(run_id, record), record.fired_columns, heads, waits))
         self._pending_rows += record.fired_count
 
     @property
@@ -102,7 +112,7 @@ class TraceWriter:
         """
         return write_entries(connection, self._pending)
 
-    def entries(self) -> list[tuple[tuple, list[tuple], list[tuple], list[tuple]]]:
+    def entries(self) -> list[tuple[tuple, tuple[tuple, ...], list[tuple], list[tuple]]]:
         """The buffered iterations as plain tuples (what a background writer is handed)."""
         return self._pending
 
@@ -113,13 +123,14 @@ class TraceWriter:
         self._since = time.monotonic()
 
 
-def write_entries(connection: Connection, entries: list[tuple[tuple, list[tuple], list[tuple], list[tuple]]]) -> int:
-    """Write buffered iterations (``(iteration, fired, deadlocks, waits)`` rows each) inside the caller's
-    transaction; returns the number of fired-rule rows."""
+def write_entries(connection: Connection,
+                  entries: list[tuple[tuple, tuple[tuple, ...], list[tuple], list[tuple]]]) -> int:
+    """Write buffered iterations (an iteration row, its fired rules as columns, its deadlock and wait
+    rows) inside the caller's transaction; returns the number of fired-rule rows."""
     if not entries:
         return 0
     iterations = [entry[0] for entry in entries]
-    fired = list(chain.from_iterable(entry[1] for entry in entries))
+    fired = list(chain.from_iterable(rows_of(row[0], row[1], columns) for row, columns, _, _ in entries))
     heads = list(chain.from_iterable(entry[2] for entry in entries))
     waits = list(chain.from_iterable(entry[3] for entry in entries))
     bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations, rows_per_statement=1)

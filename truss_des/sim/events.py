@@ -9,6 +9,10 @@ Condition's value, event list and callback clean-up.
 
 Scheduling pushes onto the environment's queue as :meth:`simpy.Environment.schedule` does, without
 the extra call; ``_queue``, ``_eid`` and ``_now`` are SimPy 4's environment internals.
+
+:class:`DecisionPhase` and :class:`Step` are also reusable: an HOSV waits on one of them at a time,
+so once SimPy has processed it, :meth:`~Recurring.again` schedules the same object once more
+instead of making a new one (the event SimPy sees is as new: pending, with an empty callback list).
 """
 
 from __future__ import annotations
@@ -21,7 +25,36 @@ from simpy.events import NORMAL, PENDING
 DECISION_PRIORITY = 2  # after every normal-priority event (arrivals, connections, the end) of the same instant
 
 
-class DecisionPhase(simpy.events.Event):
+class Recurring(simpy.events.Event):
+    """An event its one process schedules again and again, at ``DELAY`` from now with ``PRIORITY``."""
+
+    DELAY = 0
+    PRIORITY = NORMAL
+
+    def __init__(self, env: simpy.Environment) -> None:
+        """Made and scheduled, as ``env.timeout(DELAY)`` would be."""
+        self.env = env
+        self.callbacks: list | None = []
+        self._ok = True
+        self._value = None
+        heappush(env._queue, (env._now + self.DELAY, self.PRIORITY, next(env._eid), self))
+
+    @classmethod
+    def idle(cls, env: simpy.Environment):
+        """Made but not scheduled: it looks processed until :meth:`again`."""
+        event = cls.__new__(cls)
+        event.env, event.callbacks, event._ok, event._value = env, None, True, None
+        return event
+
+    def again(self):
+        """Schedule this processed event once more; the process then yields it as a new one."""
+        self.callbacks = []
+        env = self.env
+        heappush(env._queue, (env._now + self.DELAY, self.PRIORITY, next(env._eid), self))
+        return self
+
+
+class DecisionPhase(Recurring):
     """An event that fires *now*, but after all normal-priority events of this instant.
 
     Every step has two phases: first all HOSVs finish the moves of the previous step (arrivals, the
@@ -32,23 +65,13 @@ class DecisionPhase(simpy.events.Event):
     comes before the decisions of its instant.
     """
 
-    def __init__(self, env: simpy.Environment) -> None:
-        self.env = env
-        self.callbacks: list = []
-        self._ok = True
-        self._value = None
-        heappush(env._queue, (env._now, DECISION_PRIORITY, next(env._eid), self))
+    PRIORITY = DECISION_PRIORITY
 
 
-class Step(simpy.events.Event):
+class Step(Recurring):
     """``env.timeout(1)``: one step of simulated time."""
 
-    def __init__(self, env: simpy.Environment) -> None:
-        self.env = env
-        self.callbacks: list = []
-        self._ok = True
-        self._value = None
-        heappush(env._queue, (env._now + 1, NORMAL, next(env._eid), self))
+    DELAY = 1
 
 
 class FirstOf(simpy.events.Event):

@@ -18,16 +18,19 @@ timeout that detects deadlock kind (c).
 
 from __future__ import annotations
 
+from heapq import heappush
+
 import simpy
-from simpy.events import PENDING
+from simpy.events import NORMAL, PENDING
 
 from truss_des.sim.agent import Agent
-from truss_des.sim.events import DecisionPhase, FirstOf, Step
+from truss_des.sim.events import DECISION_PRIORITY, DecisionPhase, FirstOf, Step
 from truss_des.sim.world import World
 
 BUILD, CONNECT, RETURN = 1, 2, 3
 JEM, CONSTRUCTION, CONNECTING, SPACE = 0, 1, 2, 3
 TASK_NAMES = {BUILD: "build", CONNECT: "connect", RETURN: "return"}
+FIRING_FIELDS = 6  # entries per firing in Hosv.trace
 
 
 class Hosv:
@@ -35,7 +38,7 @@ class Hosv:
 
     __slots__ = ("agent", "id", "world", "env", "every_step", "period", "actions", "position", "bay_request",
                  "task", "target", "target_cell", "at_target", "carrying", "previous_action", "wait_since",
-                 "blocked_since", "blocked_bay", "signal", "fired")
+                 "blocked_since", "blocked_bay", "signal", "trace")
 
     def __init__(self, agent: Agent, world: World, every_step: bool, period: int) -> None:
         self.agent = agent
@@ -57,7 +60,19 @@ class Hosv:
         self.blocked_since: int | None = None  # waiting for a slot in a bay
         self.blocked_bay: int | None = None
         self.signal: simpy.Event | None = None
-        self.fired: list[tuple[int, int, int | None, int, bool, int]] = []
+        # what it fired, flat: (time, state, rule, action, performed, position) per firing, one after
+        # the other; plain numbers in one list, so millions of firings leave the garbage collector idle
+        self.trace: list[int | bool | None] = []
+
+    @property
+    def fired(self) -> list[tuple[int, int, int | None, int, bool, int]]:
+        """The firings as (time, state index, rule id, action, performed, position) tuples."""
+        trace = self.trace
+        return list(zip(*(trace[k::FIRING_FIELDS] for k in range(FIRING_FIELDS))))
+
+    @property
+    def fired_count(self) -> int:
+        return len(self.trace) // FIRING_FIELDS
 
     # --- detector --------------------------------------------------------------------------------
 
@@ -233,7 +248,7 @@ class Hosv:
         rule = self.agent.choose(state)
         action = 0 if rule is None else self.actions[rule]
         performed = self.decide(action)
-        self.fired.append((self.env.now, state, rule, action, performed, self.position))
+        self.trace.extend((self.env.now, state, rule, action, performed, self.position))
         self.previous_action = action if performed else 0  # "a previously performed action" (§3.4)
         return action, performed
 
@@ -251,12 +266,19 @@ class Hosv:
         """
         env, world = self.env, self.world
         end = world.end
-        choose, decide, record = self.agent.choose, self.decide, self.fired.append
+        agent = self.agent
+        choose, decide, record = agent.choose, self.decide, self.trace.extend
+        table, strengths, zero_uniform = agent.table, agent.strengths, agent.zero_uniform
         actions = self.actions
         cell_bay, bays = world.cell_bay, world.bays
         beam_fixed, vertex_connected = world.beam_fixed, world.vertex_connected
+        # one DecisionPhase and one Step, scheduled again and again (Recurring.again(), written out)
+        phase, tick = DecisionPhase.idle(env), Step.idle(env)
+        queue, ids = env._queue, env._eid
         while end._value is PENDING:  # not end.triggered, without the property call
-            yield DecisionPhase(env)
+            phase.callbacks = []
+            heappush(queue, (env._now, DECISION_PRIORITY, next(ids), phase))
+            yield phase
             now = env._now
             if now == world.checked_at:
                 if end._value is not PENDING:
@@ -276,21 +298,25 @@ class Hosv:
                 location = SPACE
                 connected = 0
             state = ((self.previous_action * 4 + location) * 2 + (world.stock > 0)) * 2 + connected
-            rule = choose(state)
+            candidates = table[state]
+            if len(candidates) == 1 and (zero_uniform or strengths[candidates[0]] > 0.0):
+                rule = candidates[0]  # Agent.choose's first case, written out: most states have one rule
+            else:
+                rule = choose(state)
             action = 0 if rule is None else actions[rule]
             performed = decide(action) if action else True
             record((now, state, rule, action, performed, position))
-            if not performed:
+            if performed:
+                self.previous_action = action  # "a previously performed action" (section 3.4)
+                moving = action and self.task is not None and not self.at_target
+            else:
                 self.previous_action = 0
-                self.blocked_since = self.blocked_bay = None
-                yield Step(env)
-                continue
-            self.previous_action = action
-            if action and self.task is not None and not self.at_target:
+                moving = False
+            if moving:
                 position = self.position
-                step = (self.target_cell > position) - (self.target_cell < position)
-                if step:
-                    nxt = position + step
+                direction = (self.target_cell > position) - (self.target_cell < position)
+                if direction:
+                    nxt = position + direction
                     bay = cell_bay[nxt]
                     if bay < 0:
                         self._step_into(nxt, bay, None)
@@ -300,12 +326,13 @@ class Hosv:
                             yield from self._wait_for_slot(request, nxt, bay, 1)
                             continue
                         self._step_into(nxt, bay, request)
-                yield Step(env)
-                if self.position == self.target_cell:
-                    self._arrive()
             else:
                 self.blocked_since = self.blocked_bay = None
-                yield Step(env)
+            tick.callbacks = []
+            heappush(queue, (now + 1, NORMAL, next(ids), tick))
+            yield tick
+            if moving and self.position == self.target_cell:
+                self._arrive()
 
     def life_at_decision_points(self):
         """Decision-point mode: a rule fires at the JEM, on arrival, and when a wait ends."""

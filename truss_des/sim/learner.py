@@ -16,8 +16,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from functools import lru_cache, partial
-from itertools import repeat
+from functools import lru_cache
 
 import numpy as np
 import simpy
@@ -25,15 +24,14 @@ import simpy
 from truss_des.config import Config
 from truss_des.sim import deadlock as deadlocks
 from truss_des.sim.agent import Agent
-from truss_des.sim.hosv import Hosv
+from truss_des.sim.hosv import FIRING_FIELDS, Hosv
 from truss_des.sim.learning import apply_updates, completion_deltas, deadlock_deltas
-from truss_des.sim.records import FiredRule, IterationRecord, Outcome, RuleRecord, RunSummary
+from truss_des.sim.records import FIRED_FIELDS, IterationRecord, Outcome, RuleRecord, RunSummary
 from truss_des.sim.rules import RuleSet, load_rule_set
 from truss_des.sim.truss import Truss
 from truss_des.sim.world import World
 
 _STATES = [(p, loc, rem, con) for p in range(4) for loc in range(4) for rem in range(2) for con in range(2)]
-_new_fired = partial(tuple.__new__, FiredRule)  # FiredRule(*fields) without a Python call per row
 
 
 def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> list[Agent]:
@@ -98,10 +96,10 @@ def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bo
 def _deltas(config: Config, episode: Episode, hosv: Hosv) -> list[float]:
     """One delta per fired rule of ``hosv``: the reinforced sequence, spread back over all firings."""
     if config.learning.sequence == "all":
-        return _sequence_deltas(config, episode, hosv, len(hosv.fired))
+        return _sequence_deltas(config, episode, hosv, hosv.fired_count)
     table = hosv.agent.table
-    chosen = [k for k, entry in enumerate(hosv.fired) if len(table[entry[1]]) > 1]
-    deltas = [0.0] * len(hosv.fired)
+    chosen = [k for k, state in enumerate(hosv.trace[1::FIRING_FIELDS]) if len(table[state]) > 1]
+    deltas = [0.0] * hosv.fired_count
     for k, delta in zip(chosen, _sequence_deltas(config, episode, hosv, len(chosen))):
         deltas[k] = delta
     return deltas
@@ -129,29 +127,45 @@ def _deadlock_deltas(method: str, n: int, R: float, G: float, half: str) -> tupl
     return tuple(deadlock_deltas(method, n, R, G, half))
 
 
-def reinforce(config: Config, episode: Episode) -> tuple[FiredRule, ...]:
-    """Apply each HOSV's reinforcement to its own fired sequence; return the annotated trace.
+def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
+    """Apply each HOSV's reinforcement to its own fired sequence; return the annotated trace as columns.
 
-    There is one record per fired rule (millions in a sweep), so the records are assembled column
-    by column: the fired entries are transposed, the strengths updated by :func:`apply_updates`, and
-    the rows zipped back together and made :class:`FiredRule` without a Python call per row.
+    There is one firing per HOSV and step (millions in a sweep), so the trace is kept column by
+    column, in :class:`FiredRule` field order (see :attr:`IterationRecord.fired_columns`): the fired
+    entries are transposed, the strengths updated by :func:`apply_updates`, and each HOSV's columns
+    appended, all without a Python call per firing.
     """
-    records: list[FiredRule] = []
+    columns: tuple[list, ...] = tuple([] for _ in FIRED_FIELDS)
+    (hosv_ids, orders, times, previous, location, remain, connected, rule_ids, actions, performed, positions,
+     before, deltas, after) = columns
     clip = config.learning.clip
     for hosv in episode.hosvs:
-        fired = hosv.fired
-        if not fired:
+        trace = hosv.trace
+        if not trace:
             continue
-        deltas = _deltas(config, episode, hosv)
-        times, states, rule_ids, actions, performed, positions = zip(*fired)
-        before, after = zip(*apply_updates(hosv.agent.strengths, rule_ids, deltas, clip))
-        if None in rule_ids:  # a firing without a rule received nothing
-            deltas = [0.0 if rule is None else delta for rule, delta in zip(rule_ids, deltas)]
-        previous, location, remain, connected = zip(*map(_STATES.__getitem__, states))
-        records.extend(map(_new_fired, zip(
-            repeat(hosv.id), range(1, len(fired) + 1), times, previous, location, remain, connected,
-            rule_ids, actions, performed, positions, before, deltas, after)))
-    return tuple(records)
+        n = hosv.fired_count
+        hosv_deltas = _deltas(config, episode, hosv)
+        hosv_times, states, hosv_rules, hosv_actions, hosv_performed, hosv_positions = (
+            trace[k::FIRING_FIELDS] for k in range(FIRING_FIELDS))
+        hosv_before, hosv_after = zip(*apply_updates(hosv.agent.strengths, hosv_rules, hosv_deltas, clip))
+        if None in hosv_rules:  # a firing without a rule received nothing
+            hosv_deltas = [0.0 if rule is None else delta for rule, delta in zip(hosv_rules, hosv_deltas)]
+        hosv_previous, hosv_location, hosv_remain, hosv_connected = zip(*map(_STATES.__getitem__, states))
+        hosv_ids += [hosv.id] * n
+        orders += range(1, n + 1)
+        times += hosv_times
+        previous += hosv_previous
+        location += hosv_location
+        remain += hosv_remain
+        connected += hosv_connected
+        rule_ids += hosv_rules
+        actions += hosv_actions
+        performed += hosv_performed
+        positions += hosv_positions
+        before += hosv_before
+        deltas += hosv_deltas
+        after += hosv_after
+    return tuple(map(tuple, columns))
 
 
 @dataclass
@@ -211,7 +225,7 @@ class LearningRun:
         """Run and reinforce one iteration."""
         self.iterations += 1
         episode = simulate(self.config, self.truss, self.agents, self.count_events)
-        fired = reinforce(self.config, episode)
+        fired_columns = reinforce(self.config, episode)
         if episode.outcome is Outcome.COMPLETE:
             self.completed += 1
             self.best_steps = episode.steps if self.best_steps is None else min(self.best_steps, episode.steps)
@@ -222,7 +236,7 @@ class LearningRun:
         if self.convergence.add(episode.outcome, episode.steps):
             self.converged_at = self.iterations
         return IterationRecord(
-            number=self.iterations, outcome=episode.outcome, steps=episode.steps, fired=fired,
+            number=self.iterations, outcome=episode.outcome, steps=episode.steps, fired_columns=fired_columns,
             deadlock=episode.deadlock, beams_placed=episode.beams_placed,
             vertices_connected=episode.vertices_connected, simpy_events=episode.events,
         )

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import partial
 from typing import NamedTuple
 
 
@@ -59,8 +60,9 @@ class FiredRule(NamedTuple):
     rule fires twice its second record's ``strength_before`` is its first record's
     ``strength_after``. ``rule_id`` is ``None`` when no rule matched (the HOSV then stays).
 
-    A named tuple, flat and in the column order of the ``fired_rules`` table, because there are
-    millions of them: it is built with one tuple allocation and stored without conversion.
+    A named tuple, flat and in the column order of the ``fired_rules`` table. The simulation hands
+    its trace over as columns (:attr:`IterationRecord.fired_columns`), because there are millions
+    of firings; these records are built from the columns when they are asked for.
     """
 
     hosv: int
@@ -78,9 +80,19 @@ class FiredRule(NamedTuple):
     delta: float
     strength_after: float
 
+
     @property
     def state(self) -> LocalState:
         return LocalState(self.previous_action, self.location, self.beams_remain, self.connected)
+
+
+FIRED_FIELDS = FiredRule._fields
+_new_fired_rule = partial(tuple.__new__, FiredRule)  # FiredRule(*fields) without a Python call per row
+
+
+def fired_rules(columns: tuple[tuple, ...]) -> tuple[FiredRule, ...]:
+    """A trace given as columns (one tuple per :class:`FiredRule` field) as records, row by row."""
+    return tuple(map(_new_fired_rule, zip(*columns)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,15 +135,20 @@ class IterationRecord:
     number: int  # 1-based
     outcome: Outcome
     steps: int  # simulated time at the end of the iteration
-    fired: tuple[FiredRule, ...]
+    fired_columns: tuple[tuple, ...]  # the fired rules as columns: one tuple per FiredRule field, in its order
     deadlock: DeadlockRecord | None = None
     beams_placed: int = 0
     vertices_connected: int = 0
     simpy_events: int = 0
 
     @property
+    def fired(self) -> tuple[FiredRule, ...]:
+        """The fired rules in trace order (by HOSV, then order), built from the columns on each access."""
+        return fired_rules(self.fired_columns)
+
+    @property
     def fired_count(self) -> int:
-        return len(self.fired)
+        return len(self.fired_columns[0])
 
 
 @dataclass(frozen=True, slots=True)
