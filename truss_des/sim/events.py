@@ -11,8 +11,9 @@ Scheduling pushes onto the environment's queue as :meth:`simpy.Environment.sched
 the extra call; ``_queue``, ``_eid`` and ``_now`` are SimPy 4's environment internals.
 
 :class:`DecisionPhase` and :class:`Step` are also reusable: an HOSV waits on one of them at a time,
-so once SimPy has processed it, :meth:`~Recurring.again` schedules the same object once more
-instead of making a new one (the event SimPy sees is as new: pending, with an empty callback list).
+so once SimPy has processed it, the HOSV's loop schedules the same object once more instead of
+making a new one (``Hosv.life``; the event SimPy sees is as new: pending, with an empty callback
+list, and a fresh id).
 """
 
 from __future__ import annotations
@@ -41,17 +42,10 @@ class Recurring(simpy.events.Event):
 
     @classmethod
     def idle(cls, env: simpy.Environment):
-        """Made but not scheduled: it looks processed until :meth:`again`."""
+        """Made but not scheduled: it looks processed until its process schedules it."""
         event = cls.__new__(cls)
         event.env, event.callbacks, event._ok, event._value = env, None, True, None
         return event
-
-    def again(self):
-        """Schedule this processed event once more; the process then yields it as a new one."""
-        self.callbacks = []
-        env = self.env
-        heappush(env._queue, (env._now + self.DELAY, self.PRIORITY, next(env._eid), self))
-        return self
 
 
 class DecisionPhase(Recurring):

@@ -259,10 +259,13 @@ class Hosv:
         """Every-step mode: one fired rule and one action per step.
 
         The hot loop of the whole tool (one pass per fired rule), so the common cases are written
-        out here rather than delegated: the once-per-instant deadlock check is skipped without a
-        call when another HOSV already made it, and a move into open space or into a bay with room
-        is done in place; only a move into a full bay goes through :meth:`_wait_for_slot`. The
-        events scheduled, their order and the trace are exactly those of the delegated form.
+        out here rather than delegated to :meth:`sense`, :meth:`_fire`, :meth:`Agent.choose` and
+        :meth:`_move_one_cell`: the once-per-instant deadlock check is skipped without a call when
+        another HOSV already made it, a single matching rule is taken without the roulette, and a
+        move into open space or into a bay with room is done in place; only a move into a full bay
+        goes through :meth:`_wait_for_slot`. Its two events are the recurring ones of
+        :mod:`truss_des.sim.events`. The events scheduled, their order and the trace are exactly
+        those of the delegated form with SimPy's own events (``tests/test_sim_fast_path.py``).
         """
         env, world = self.env, self.world
         end = world.end
@@ -272,7 +275,7 @@ class Hosv:
         actions = self.actions
         cell_bay, bays = world.cell_bay, world.bays
         beam_fixed, vertex_connected = world.beam_fixed, world.vertex_connected
-        # one DecisionPhase and one Step, scheduled again and again (Recurring.again(), written out)
+        # one DecisionPhase and one Step, scheduled again and again (see sim/events.py)
         phase, tick = DecisionPhase.idle(env), Step.idle(env)
         queue, ids = env._queue, env._eid
         while end._value is PENDING:  # not end.triggered, without the property call
