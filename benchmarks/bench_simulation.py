@@ -13,16 +13,26 @@ on both. Wall time is the figure of merit; CPU time (``time.process_time``) is p
 because on a shared machine it is the steadier of the two. The model's time is split into the SimPy
 iteration (``simulate``) and the rest (reinforcement and building the typed records).
 
+``--instructions`` counts machine instructions instead, each side under valgrind's callgrind: the
+same figure every time, for comparing versions of the model on a noisy machine (it is not the wall
+time ratio: the bare loop retires more instructions per cycle).
+
     python benchmarks/bench_simulation.py [--iterations 300] [--method e] [--seed 0] [--repeat 7] [--profile]
+    python benchmarks/bench_simulation.py --instructions --iterations 60   # repeatable, with valgrind
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import functools
 import io
 import math
+import os
 import pstats
+import re
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -154,6 +164,54 @@ def profile(config: Config, top: int) -> None:
                                                         if line.strip()))
 
 
+def instructions(hosv: int, args: argparse.Namespace) -> None:
+    """Machine instructions of the model's run and of the bare loop, counted by valgrind's callgrind.
+
+    Wall time on a shared machine moves by tens of percent from one run to the next; an instruction
+    count is the same every time for the same program and inputs, so this ratio shows whether a
+    change to the model made it cheaper. It is not wall time: the bare loop runs from a tiny working
+    set at a higher rate of instructions per cycle than the model does. Each side runs in its own
+    ``valgrind --tool=callgrind`` process that counts only inside one ``functools.reduce`` call
+    wrapping the measured work (start-up and imports excluded).
+    """
+    config = configuration(hosv, args.iterations, args.method, args.seed)
+    _, fired, events = count_model_events(config)
+    counts = {}
+    for side in ("model", "bare"):
+        command = ["valgrind", "--tool=callgrind", "--collect-atstart=no", "--toggle-collect=functools_reduce",
+                   "--callgrind-out-file=/dev/null", sys.executable, __file__, "--_count", side, str(events),
+                   "--hosv", str(hosv), "--iterations", str(args.iterations), "--method", args.method,
+                   "--seed", str(args.seed)]
+        done = subprocess.run(command, capture_output=True, text=True, env=os.environ | {"PYTHONHASHSEED": "0"})
+        found = re.search(r"Collected : (\d+)", done.stderr)
+        if done.returncode != 0 or not found:
+            raise SystemExit(f"callgrind failed ({' '.join(command[:2])}):\n{done.stderr[-2000:]}")
+        counts[side] = int(found.group(1))
+    print(f"\n{hosv} HOSVs, method ({args.method}), seed {args.seed}: {args.iterations} iterations, {fired} fired "
+          f"rules, {events} SimPy events (callgrind)")
+    print(f"  model instructions           {counts['model']:14,}  ({counts['model'] / fired:,.0f} per fired rule)")
+    print(f"  bare SimPy instructions      {counts['bare']:14,}  ({counts['bare'] / events:,.0f} per event)")
+    print(f"  model / bare SimPy           {counts['model'] / counts['bare']:14.3f}x  (instructions)")
+
+
+def counted_side(side: str, events: int, args: argparse.Namespace) -> None:
+    """One side of :func:`instructions`, run inside callgrind: warm up, then the measured work."""
+    hosv = args.hosv[0]
+    config = configuration(hosv, args.iterations, args.method, args.seed)
+    for _ in LearningRun(configuration(hosv, 1, args.method, args.seed)):  # lazy imports, caches
+        pass
+    bare_simpy(hosv, 100)
+
+    def model(*_):
+        for _ in LearningRun(config):
+            pass
+
+    def bare(*_):
+        bare_simpy(hosv, events)
+
+    functools.reduce(model if side == "model" else bare, [0, 0])  # callgrind counts inside this call only
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=300, help="iterations per run (default 300)")
@@ -164,9 +222,19 @@ def main() -> None:
                         help="interleaved model/bare repeats, best of each kept (default 7)")
     parser.add_argument("--profile", action="store_true", help="also profile each run with cProfile")
     parser.add_argument("--top", type=int, default=20, help="functions to show when profiling")
+    parser.add_argument("--instructions", action="store_true",
+                        help="count machine instructions with valgrind (repeatable; slow: ~1 min per team size "
+                             "at --iterations 60) instead of timing")
+    parser.add_argument("--_count", nargs=2, metavar=("SIDE", "EVENTS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args._count:
+        counted_side(args._count[0], int(args._count[1]), args)
+        return
     for hosv in args.hosv:
-        measure(hosv, args)
+        if args.instructions:
+            instructions(hosv, args)
+        else:
+            measure(hosv, args)
 
 
 if __name__ == "__main__":
