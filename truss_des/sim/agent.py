@@ -57,11 +57,7 @@ class Agent:
             if not self.zero_uniform:
                 return None
             return candidates[int(self._uniform() * len(candidates))]
-        if self._next >= len(self._draws):  # _uniform(), written out: this is once per fired rule
-            self._draws = self._rng.random(_BUFFER).tolist()
-            self._next = 0
-        threshold = self._draws[self._next] * total
-        self._next += 1
+        threshold = self._uniform() * total
         running = 0.0
         for rule in candidates:
             running += strengths[rule]
