@@ -100,7 +100,7 @@ def test_sweep_stops_cleanly_with_130_and_interrupted_runs(tmp_path, sig):
     assert rows and {status for status, _, _ in rows} == {"interrupted"}, rows
     assert len(rows) <= 2
     for _, iterations, stored in rows:
-        assert iterations is None or iterations == stored
+        assert iterations == stored, rows
 
 
 def _start_storing_run(db: Path) -> subprocess.Popen:

@@ -63,6 +63,14 @@ def start_and_kill(config: Path, db: Path, after_complete: int, sig: int, deadli
     return process.returncode, workers
 
 
+def assert_counts_stored(db: Path) -> None:
+    """Every run, complete or cut short, says how many iterations are stored for it."""
+    with sqlite3.connect(db) as connection:
+        counts = connection.execute("SELECT run_key, status, iterations, (SELECT count(*) FROM iterations i "
+                                    "WHERE i.run_id = runs.id) FROM runs").fetchall()
+    assert all(iterations == stored for _, _, iterations, stored in counts), counts
+
+
 def assert_gone(pids: list[int], within: float = 15) -> None:
     stop = time.monotonic() + within
     while any(alive(pid) for pid in pids) and time.monotonic() < stop:
@@ -110,6 +118,7 @@ def test_sigint_then_sigterm_exit_130_and_the_same_command_then_completes_the_sw
         assert_gone(workers)
         statuses = {row["status"] for row in stored_runs(db).values()}
         assert statuses <= {"complete", "interrupted"} and complete_runs(db) < 12
+        assert_counts_stored(db)
     done = subprocess.run(command(config, db), capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert_same_results(db, reference)
@@ -144,8 +153,8 @@ def test_a_signal_to_the_whole_process_group_exits_130_keeps_finished_runs_and_r
                                      "WHERE i.run_id = runs.id) FROM runs").fetchall()
     assert {status for status, _, _ in stopped} <= {"complete", "interrupted"}, stopped
     assert 2 <= sum(status == "complete" for status, _, _ in stopped) < 12, stopped
-    for status, iterations, stored in stopped:
-        assert iterations is None or iterations == stored, stopped
+    for status, iterations, stored in stopped:  # complete or cut short: the count is what is stored
+        assert iterations == stored, stopped
     done = subprocess.run(command(config, db), capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "0 failed" in done.stdout and "reused" in done.stdout

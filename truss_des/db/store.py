@@ -1,7 +1,8 @@
 """RunStore: the :class:`~truss_des.runner.RunSink` that keeps runs in the experiment database.
 
 Other parts of the project code against exactly this surface: :func:`open_store`, ``begin_sweep``,
-``begin_run``, ``add_iteration``, ``finish_run``, ``completed_run_keys`` and ``run_summaries``.
+``begin_run``, ``add_iteration``, ``finish_run``, ``mark_interrupted``, ``completed_run_keys`` and
+``run_summaries``.
 
 The store holds one connection for its lifetime (SQLite allows one writer at a time; parallel sweep
 workers each hold their own store and queue on the busy timeout). Every write happens inside one
@@ -270,6 +271,14 @@ class RunStore:
         if failure is not None:
             raise failure
 
+    def mark_interrupted(self, run_keys: Iterable[str]) -> int:
+        """Mark ``interrupted`` every run of ``run_keys`` still ``running`` (cut short where it could not
+        mark itself), each with ``iterations`` counted from what is stored, in the transaction that
+        changes its status; buffered iterations are written first. Returns the number of runs marked."""
+        self.flush()
+        with self._transaction("marking interrupted runs in") as conn:
+            return mark_interrupted(conn, run_keys)
+
     def completed_run_keys(self, keys: Iterable[str]) -> set[str]:
         """Which of ``keys`` are stored with status 'complete' (a resumed sweep skips those)."""
         wanted = list(dict.fromkeys(keys))
@@ -333,6 +342,45 @@ def delete_run(conn: Connection, run_id: int) -> None:
     for model in (DeadlockWait, Deadlock, FiredRule, Iteration, RuleStrength):
         conn.execute(delete(model).where(model.run_id == run_id))
     conn.execute(delete(Run).where(Run.id == run_id))
+
+
+def mark_interrupted(conn: Connection, run_keys: Iterable[str]) -> int:
+    """In the caller's transaction: every run of ``run_keys`` whose status is still ``running`` becomes
+    ``interrupted`` with ``iterations`` = the iterations stored for it, counted in this transaction.
+
+    A ``running`` row is never a finished run: ``finish_run`` writes a run's summary and its status
+    ``complete`` in one transaction (and a merged run file carries both), so only the status needs
+    changing here, and its summary columns other than ``iterations`` stay empty. On PostgreSQL the rows
+    are locked first (``FOR UPDATE`` waits for any transaction still inserting iterations of them, whose
+    foreign-key check holds a share lock on the run), so the count is the one the status change sees.
+    Returns the number of runs marked.
+    """
+    wanted = list(dict.fromkeys(run_keys))
+    stored = (select(func.count()).select_from(Iteration).where(Iteration.run_id == Run.id)
+              .correlate(Run).scalar_subquery())
+    marked = 0
+    for start in range(0, len(wanted), 500):
+        chunk = wanted[start:start + 500]
+        ids = list(conn.scalars(select(Run.id).where(Run.run_key.in_(chunk), Run.status == "running")
+                                .order_by(Run.id).with_for_update()))
+        if ids:
+            marked += conn.execute(update(Run).where(Run.id.in_(ids), Run.status == "running").values(
+                status="interrupted", iterations=stored, finished_at=_now())).rowcount
+    return marked
+
+
+def mark_interrupted_in(target: str | Path | URL, run_keys: Iterable[str]) -> int:
+    """:func:`mark_interrupted` on a connection of its own, in one transaction (for cleanup code that
+    cannot rely on a store's connection, e.g. after an interruption landed in one of its calls)."""
+    engine, connection, url = connect(target, must_exist=True)
+    try:
+        with connection.begin():
+            return mark_interrupted(connection, run_keys)
+    except DATABASE_ERRORS as exc:
+        raise translate(exc, url, "marking interrupted runs in") from None
+    finally:
+        connection.close()
+        engine.dispose()
 
 
 def connect(target: str | Path | URL, *, must_exist: bool = False) -> tuple[Engine, Connection, URL]:

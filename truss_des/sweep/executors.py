@@ -48,6 +48,7 @@ class LocalExecutor:
 
     name = "local"
     workers = 1
+    abort_stops_runs = True  # a run is in this process: the interruption unwinds it
 
     def __enter__(self) -> LocalExecutor:
         return self
@@ -72,6 +73,7 @@ class ProcessExecutor:
     """
 
     name = "process"
+    abort_stops_runs = True  # abort() stops every worker, and waits for them, before it returns
 
     def __init__(self, workers: int) -> None:
         self.workers = check_workers(workers)
@@ -138,6 +140,7 @@ class DaskExecutor:
     """
 
     name = "dask"
+    abort_stops_runs = False  # abort() only cancels what has not started; a running task finishes
 
     def __init__(self, scheduler: str) -> None:
         if not scheduler:

@@ -184,7 +184,9 @@ def run_sweep(
                     break
         except KeyboardInterrupt:
             pool.abort()
-            deliver.salvage([task.key for task in tasks if task.key not in report.outcomes])
+            # a Dask worker writing into a server database goes on with its run and stores it: not cut short
+            deliver.salvage([task.key for task in tasks if task.key not in report.outcomes],
+                            mark_running=mode != "direct" or pool.abort_stops_runs)
             raise
     report.wall_time = time.perf_counter() - started
     return report
@@ -196,6 +198,7 @@ class _Delivery:
     def __init__(self, store, db: str, sweep_id: int, runs: dict[str, PlannedRun], scratch: Path) -> None:
         self.store, self.sweep_id, self.runs, self.scratch = store, sweep_id, runs, scratch
         self.main = sqlite_path(db)
+        self.reopenable = self.main is not None or not is_sqlite(db)  # not an in-memory database
 
     def __call__(self, task: RunTask, result: Any) -> RunOutcome:
         if isinstance(result, (StoreError, ConfigError)):
@@ -213,35 +216,57 @@ class _Delivery:
             return _with_run(result, run_id)
         return result
 
-    def salvage(self, keys: list[str]) -> None:
-        """After an interruption: store the runs the stopped workers left in their files (marked
-        ``interrupted`` by them), and mark ``interrupted`` any run of ``keys`` still ``running`` (its
-        worker was killed, or its delivery was cut short), so the database says which runs were cut
-        short; the next sweep redoes them. Best effort: nothing here may mask the interruption."""
-        if self.main is None:
+    def salvage(self, keys: list[str], *, mark_running: bool = True) -> None:
+        """After an interruption, for the runs of ``keys`` (those with no outcome yet):
+
+        1. store the runs left in files in the scratch directory — by stopped workers (marked
+           ``interrupted`` by them, ``complete`` if they had finished, or still ``running`` if the stop
+           landed while they were finishing it) and by a delivery the interruption cut short (a whole
+           run, stored as what it is);
+        2. mark ``interrupted`` every one of them still ``running`` (its worker was killed or stopped while
+           finishing it, or its delivery was cut short), its ``iterations`` counted from the iterations
+           stored for it in the transaction that changes its status (:meth:`RunStore.mark_interrupted`),
+           on SQLite and on a server database alike. ``mark_running`` is false when the workers go on
+           writing runs themselves (Dask into a server database: a run already running there finishes
+           and is stored), so their rows are not touched.
+
+        The database then says which runs were cut short and how far each got; the next sweep redoes
+        them. Best effort: nothing here may mask the interruption.
+        """
+        if self.main is not None:
+            for key in keys:
+                for part in self._parts(key):
+                    try:
+                        with contextlib.closing(sqlite3.connect(f"file:{part}?mode=ro", uri=True)) as probe:
+                            if probe.execute("SELECT count(*) FROM runs").fetchone()[0] != 1:
+                                continue  # the worker was stopped before it began the run
+                        task = RunTask(key, self.runs[key].config, self.sweep_id, "file")
+                        self._merge(task, RunOutcome(key, "interrupted", None, 0.0, 0, 0, part=str(part)), task.config)
+                    except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
+                        continue
+        if not mark_running:
             return
-        for key in keys:
-            for part in sorted(self.scratch.glob(f"run-{key}-*.db")):
-                try:
-                    with contextlib.closing(sqlite3.connect(f"file:{part}?mode=ro", uri=True)) as probe:
-                        if probe.execute("SELECT count(*) FROM runs").fetchone()[0] != 1:
-                            continue  # the worker was stopped before it began the run
-                    task = RunTask(key, self.runs[key].config, self.sweep_id, "file")
-                    self._merge(task, RunOutcome(key, "interrupted", None, 0.0, 0, 0, part=str(part)), task.config)
-                except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
-                    continue
         try:
-            with contextlib.closing(sqlite3.connect(self.main, timeout=60)) as main, main:
-                main.executemany("UPDATE runs SET status = 'interrupted' WHERE run_key = ? AND status = 'running'",
-                                 [(key,) for key in keys])
+            self.store.mark_interrupted(keys)
         except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
-            pass
+            try:  # the store's connection may be unusable after the interruption: a connection of its own
+                if self.reopenable:
+                    from truss_des.db.store import mark_interrupted_in
+
+                    mark_interrupted_in(self.store.url, keys)
+            except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
+                pass
+
+    def _parts(self, key: str) -> list[Path]:
+        """The run files of ``key`` in the scratch directory: a worker's (``file``) or a received one's."""
+        return sorted(self.scratch.glob(f"run-{key}-*.db")) + sorted(self.scratch.glob(f"received-{key}.db"))
 
     def _merge(self, task: RunTask, result: RunOutcome, config) -> RunOutcome:
         part = Path(result.part) if result.part is not None else self.scratch / f"received-{task.key}.db"
-        if result.payload is not None:
-            part.write_bytes(result.payload)
+        keep = False
         try:
+            if result.payload is not None:
+                part.write_bytes(result.payload)
             run_id = self.store.begin_run(config, sweep_id=self.sweep_id, run_key=task.key)
             try:
                 merge_run(self.main, part, run_id)
@@ -249,9 +274,13 @@ class _Delivery:
                 from truss_des.db.engine import translate
 
                 raise translate(exc, self.store.url, "storing a run in") from None
+        except KeyboardInterrupt:
+            keep = True  # the sweep is being stopped: salvage() stores the run from this file
+            raise
         finally:
-            for suffix in ("", "-wal", "-shm"):
-                Path(f"{part}{suffix}").unlink(missing_ok=True)
+            if not keep:
+                for suffix in ("", "-wal", "-shm"):
+                    Path(f"{part}{suffix}").unlink(missing_ok=True)
         return _with_run(result, run_id)
 
 
