@@ -60,16 +60,16 @@ CASES = {
 @pytest.mark.parametrize("data", CASES.values(), ids=CASES.keys())
 def test_hot_path_gives_the_plain_forms_trace(data, monkeypatch):
     data = data | {"convergence": {"max_iterations": 40}}
-    uses = {"FirstOf": 0}
-    lean_first_of = hosv.FirstOf
+    checks = {"FirstOf": 0}
+    lean_check = events.FirstOf._check
 
-    def counted_first_of(env, first, second):
-        uses["FirstOf"] += 1
-        return lean_first_of(env, first, second)
+    def counted_check(self, event):
+        checks["FirstOf"] += 1
+        return lean_check(self, event)
 
-    monkeypatch.setattr(hosv, "FirstOf", counted_first_of)
+    monkeypatch.setattr(events.FirstOf, "_check", counted_check)
     fast = run(data)
-    assert uses["FirstOf"] > 0  # full bays were met: the request | timeout path is covered too
+    assert checks["FirstOf"] > 0  # full bays were met: the request | timeout path is covered too
     assert sum(len(item[6]) for item in fast[:-1]) > 1000
 
     monkeypatch.setattr(hosv.Hosv, "life", plain_life)

@@ -73,7 +73,8 @@ class FirstOf(simpy.events.Event):
 
     Triggered, at normal priority, by whichever of the two is processed first — as SimPy's
     Condition is, at the same moment — with the value ``None``. The later one's callback finds it
-    triggered and does nothing.
+    triggered and does nothing; so one that is reused (``Hosv.life``) must not wait again while
+    either of its previous two events may still call it.
     """
 
     def __init__(self, env: simpy.Environment, first: simpy.Event, second: simpy.Event) -> None:
@@ -82,6 +83,13 @@ class FirstOf(simpy.events.Event):
         self._value = PENDING
         first.callbacks.append(self._check)
         second.callbacks.append(self._check)
+
+    @classmethod
+    def idle(cls, env: simpy.Environment) -> FirstOf:
+        """Made for reuse (as :class:`Recurring` events are) but waiting for nothing yet: it looks processed."""
+        event = cls.__new__(cls)
+        event.env, event.callbacks, event._ok, event._value = env, None, True, None
+        return event
 
     def _check(self, event: simpy.Event) -> None:
         if self._value is PENDING:

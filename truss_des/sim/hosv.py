@@ -190,12 +190,8 @@ class Hosv:
     def _step_into(self, nxt: int, bay: int, request) -> None:
         """Move to cell ``nxt``: leave the current bay (if any) and hold ``request``'s slot in ``bay``."""
         world = self.world
-        old_bay = world.cell_bay[self.position]
-        if old_bay >= 0:
-            world.vacated(old_bay, self, self.bay_request)
+        world.move(self, world.cell_bay[self.position], self.bay_request, bay)
         self.bay_request = request
-        if bay >= 0:
-            world.occupied(bay, self)
         self.position = nxt
         self.blocked_since = self.blocked_bay = None
 
@@ -262,8 +258,8 @@ class Hosv:
         out here rather than delegated to :meth:`sense`, :meth:`_fire`, :meth:`Agent.choose` and
         :meth:`_move_one_cell`: the once-per-instant deadlock check is skipped without a call when
         another HOSV already made it, a single matching rule is taken without the roulette, and a
-        move into open space or into a bay with room is done in place; only a move into a full bay
-        goes through :meth:`_wait_for_slot`. Its two events are the recurring ones of
+        move into open space or into a bay with room is done in place, and a move into a full bay
+        waits as :meth:`_wait_for_slot` does. Its two events are the recurring ones of
         :mod:`truss_des.sim.events`. The events scheduled, their order and the trace are exactly
         those of the delegated form with SimPy's own events (``tests/test_sim_fast_path.py``).
         """
@@ -275,8 +271,10 @@ class Hosv:
         actions = self.actions
         cell_bay, bays = world.cell_bay, world.bays
         beam_fixed, vertex_connected = world.beam_fixed, world.vertex_connected
-        # one DecisionPhase and one Step, scheduled again and again (see sim/events.py)
+        # one DecisionPhase and one Step, scheduled again and again (see sim/events.py),
         phase, tick = DecisionPhase.idle(env), Step.idle(env)
+        wait = FirstOf.idle(env)  # and one request | tick, for a full bay
+        check = wait._check
         queue, ids = env._queue, env._eid
         while end._value is PENDING:  # not end.triggered, without the property call
             phase.callbacks = []
@@ -325,8 +323,28 @@ class Hosv:
                         self._step_into(nxt, bay, None)
                     else:
                         request = bays[bay].request()
-                        if request._value is PENDING:  # the bay is full: wait for a slot, at most one step
-                            yield from self._wait_for_slot(request, nxt, bay, 1)
+                        if request._value is PENDING:
+                            # the bay is full: _wait_for_slot(request, nxt, bay, 1), written out, with
+                            # the tick as its timeout (request | timeout(1))
+                            if self.blocked_since is None:
+                                self.blocked_since, self.blocked_bay = now, bay
+                            tick.callbacks = []
+                            heappush(queue, (now + 1, NORMAL, next(ids), tick))
+                            wait.callbacks, wait._value = [], PENDING  # FirstOf(env, request, tick), reused
+                            request.callbacks.append(check)
+                            tick.callbacks.append(check)
+                            yield wait
+                            if request._value is PENDING:  # no slot came within the step
+                                bays[bay].put_queue.remove(request)  # request.cancel() of a pending request
+                                continue
+                            # a slot came within the step; if before the tick, the tick still fires at
+                            # now + 1, normal priority, calling the triggered wait in vain: both are done
+                            # before this HOSV's next decision reuses them
+                            self._step_into(nxt, bay, request)
+                            if now + 1 > env._now:
+                                yield env.timeout(now + 1 - env._now)
+                            if self.position == self.target_cell:
+                                self._arrive()
                             continue
                         self._step_into(nxt, bay, request)
             else:

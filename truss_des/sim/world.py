@@ -117,16 +117,14 @@ class World:
 
     # --- moving through the bays ---------------------------------------------------------------
 
-    def enter_bay(self, bay: int, hosv: Hosv):
-        """Ask for a slot in ``bay``; the returned request is already granted if there was room."""
-        return self.bays[bay].request()
-
-    def occupied(self, bay: int, hosv: Hosv) -> None:
-        self.bay_users[bay].add(hosv.id)
-
-    def vacated(self, bay: int, hosv: Hosv, request) -> None:
-        self.bay_users[bay].discard(hosv.id)
-        self.bays[bay].release(request)
+    def move(self, hosv: Hosv, old_bay: int, old_request, new_bay: int) -> None:
+        """``hosv`` moves from ``old_bay`` to ``new_bay`` (-1: open space), holding a granted request
+        for the new bay's slot already: it gives back the old slot, which may let a waiting HOSV in."""
+        if old_bay >= 0:
+            self.bay_users[old_bay].discard(hosv.id)
+            self.bays[old_bay].release(old_request)
+        if new_bay >= 0:
+            self.bay_users[new_bay].add(hosv.id)
 
     # --- ending the iteration ------------------------------------------------------------------
 
