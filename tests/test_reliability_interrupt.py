@@ -89,9 +89,18 @@ def test_sweep_stops_cleanly_with_130_and_interrupted_runs(tmp_path, sig):
     db = tmp_path / "sweep.db"
     command = [EXE, "sweep", "--methods", "e", "--hosv", "5", "--seeds", "3", "--workers", "2", "--db", str(db),
                *ENDLESS]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6)  # start-up, then a few seconds inside the (endless) runs
-    assert process.poll() is None
+    scratch = tmp_path / "tmp"  # where the sweep keeps its workers' run files
+    scratch.mkdir()
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=os.environ | {"TMPDIR": str(scratch)})
+    deadline = time.monotonic() + 60  # until both workers are inside their (endless) runs, storing
+    while process.poll() is None and time.monotonic() < deadline:
+        files = list(scratch.glob("truss-des-sweep-*/run-*.db"))
+        if len(files) == 2 and all(_stored_iterations(f) > 0 for f in files):
+            break
+        time.sleep(0.05)
+    assert process.poll() is None, process.communicate()
+    assert len(list(scratch.glob("truss-des-sweep-*/run-*.db"))) == 2, "the workers stored nothing within 60 s"
     process.send_signal(sig)
     out, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
