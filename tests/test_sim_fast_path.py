@@ -74,7 +74,6 @@ def test_hot_path_gives_the_plain_forms_trace(data, monkeypatch):
 
     monkeypatch.setattr(hosv.Hosv, "life", plain_life)
     monkeypatch.setattr(hosv, "DecisionPhase", PlainDecisionPhase)
-    monkeypatch.setattr(hosv, "Step", lambda env: env.timeout(1))
     monkeypatch.setattr(hosv, "FirstOf", lambda env, first, second: first | second)
     assert run(data) == fast
 
