@@ -79,18 +79,43 @@ def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bo
     every_step = config.rules.firing == "every_step"
     hosvs = [Hosv(agent, world, every_step, config.deadlock_period) for agent in agents]
     world.hosvs = hosvs
-    for hosv in hosvs:
-        env.process(hosv.life() if every_step else hosv.life_at_decision_points())
+    processes = [env.process(hosv.life() if every_step else hosv.life_at_decision_points()) for hosv in hosvs]
     cap = env.timeout(config.iteration.max_steps)
     cap.callbacks.append(lambda _: world.end.triggered or world.end.succeed(Outcome.STEP_CAP))
     env.run(until=world.end)
     outcome = world.end.value
     record = deadlocks.record(world, hosvs) if outcome is Outcome.DEADLOCK else None
-    return Episode(
+    episode = Episode(
         outcome=outcome, steps=int(env.now), hosvs=hosvs, deadlock=record,
         beams_placed=sum(world.beam_placed), vertices_connected=world.connected_count,
         events=getattr(env, "processed", 0),
     )
+    _untangle(env, world, processes)
+    return episode
+
+
+def _untangle(env: simpy.Environment, world: World, processes: list[simpy.Process]) -> None:
+    """Break the reference cycles an ended iteration leaves, so that it is freed at once.
+
+    A SimPy environment and its resources refer to themselves (their event constructors are bound
+    methods stored on them), a waiting process and the event it waits for refer to each other, a
+    process's generator holds requests that name the process, and the world and its HOSVs refer to
+    each other. Left alone, each iteration's world would wait for the garbage
+    collector, which would also walk every object still alive each time it runs. The HOSVs keep
+    what reinforcement needs (their firings and agents) and their final state, not their world.
+    """
+    for process in processes:
+        process._generator.close()  # its frame (and the requests it holds, which name the process) goes
+        target = process._target
+        if target is not None and target.callbacks:
+            target.callbacks = None
+        process._target = None
+    for bay in world.bays:
+        bay.__dict__.clear()
+    for hosv in world.hosvs:
+        hosv.world = hosv.env = hosv.bay_request = hosv.signal = None
+    world.hosvs = []
+    env.__dict__.clear()
 
 
 def _deltas(config: Config, episode: Episode, hosv: Hosv) -> list[float]:
