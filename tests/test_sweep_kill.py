@@ -197,3 +197,34 @@ def test_a_worker_does_not_log_its_stop_signal_landing_in_a_connection_close_as_
     assert done.stdout.split("\n")[:2] == ["KeyboardInterrupt propagated", "ValueError swallowed"], done.stdout
     assert "KeyboardInterrupt" not in done.stderr, done.stderr
     assert "Exception closing connection" in done.stderr and "ValueError: raised while closing" in done.stderr
+
+
+def test_a_stop_signal_swallowed_by_a_weakref_callback_prints_nothing_but_real_errors_still_show(capfd,
+                                                                                                 monkeypatch):
+    """SIGTERM's KeyboardInterrupt can land in a weakref callback (SQLAlchemy's event registry), where Python
+    swallows it and prints "Exception ignored ... Traceback"; a worker that is stopping prints nothing there
+    (it raises again at the next iteration), while any other error in such a callback is still reported."""
+    import weakref
+
+    from truss_des.sweep import worker
+
+    monkeypatch.setitem(worker._state, "stop", True)
+    monkeypatch.setattr(sys, "unraisablehook", worker._quiet_about_our_interrupt)
+
+    class Thing:
+        pass
+
+    def interrupted(_ref):
+        raise KeyboardInterrupt
+
+    def broken(_ref):
+        raise ZeroDivisionError("a real error")
+
+    thing = Thing()
+    ref = weakref.ref(thing, interrupted)
+    del thing
+    assert ref() is None and capfd.readouterr().err == ""
+    thing = Thing()
+    ref = weakref.ref(thing, broken)
+    del thing
+    assert "ZeroDivisionError: a real error" in capfd.readouterr().err

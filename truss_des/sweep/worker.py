@@ -125,6 +125,16 @@ def _not_our_interrupt(record: logging.LogRecord) -> bool:
     return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
 
 
+def _quiet_about_our_interrupt(unraisable) -> None:
+    """``sys.unraisablehook``: a KeyboardInterrupt that SIGTERM raised inside a finaliser or a weakref
+    callback (SQLAlchemy's registry has some) is swallowed by Python, which would print it as
+    "Exception ignored ... Traceback". It is our own stop signal, raised again at the next iteration
+    (:func:`_stop_requested`), so say nothing; anything else goes to the default hook."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and _state["stop"]:
+        return
+    sys.__unraisablehook__(unraisable)
+
+
 def init_worker() -> None:
     """Process-pool initializer: the sweep process alone decides when to stop.
 
@@ -136,6 +146,7 @@ def init_worker() -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
+    sys.unraisablehook = _quiet_about_our_interrupt
     from sqlalchemy.pool import NullPool, QueuePool  # the pools of the store's engines (truss_des.db.engine)
 
     for pool in (NullPool, QueuePool):
