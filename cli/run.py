@@ -37,11 +37,25 @@ EPILOG = (
 )
 
 
-def _sigterm_as_interrupt() -> None:
-    def handler(signum, frame):  # noqa: ARG001 - signal handler signature
+class _StopSignals:
+    """SIGINT and SIGTERM as a KeyboardInterrupt where they land, remembered so that one swallowed there
+    (SimPy catches it inside a process: see :mod:`truss_des.runner`) still stops the run at the next
+    iteration (``execute(..., stop_requested=...)``)."""
+
+    def __init__(self) -> None:
+        self.received = False
+
+    def __call__(self, signum, frame) -> None:  # noqa: ARG002 - signal handler signature
+        self.received = True
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, handler)
+    def install(self) -> _StopSignals:
+        signal.signal(signal.SIGTERM, self)
+        # started with SIGINT ignored (a shell's background job without job control, nohup-like
+        # wrappers): whoever started us asked for that, and Python keeps it so too; SIGTERM still stops
+        if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+            signal.signal(signal.SIGINT, self)
+        return self
 
 
 def _summary_table(result: RunResult) -> Table:
@@ -75,22 +89,22 @@ def run(
     """Run one learning run: iterate from the JEM until the steps converge or the budget runs out."""
     with user_errors():
         cfg = load_config(config, {"learning.method": method, "hosv": hosv, "seed": seed}, set_)
-        _sigterm_as_interrupt()
+        stops = _StopSignals().install()
         if store:
             from truss_des.db.store import open_store
 
             # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
             with open_store(db, background=True) as sink:
-                result = _learn(cfg, sink, quiet)
+                result = _learn(cfg, sink, quiet, stops)
         else:
-            result = _learn(cfg, None, quiet)
+            result = _learn(cfg, None, quiet, stops)
     console.print(_summary_table(result))
 
 
 run.__doc__ += "\n\n" + EPILOG  # typer shows the docstring as help; the epilog lists every field
 
 
-def _learn(cfg: Config, sink, quiet: bool) -> RunResult:
+def _learn(cfg: Config, sink, quiet: bool, stops: _StopSignals) -> RunResult:
     budget = cfg.convergence.max_iterations
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[latest]}"), TimeElapsedColumn()]
@@ -101,4 +115,4 @@ def _learn(cfg: Config, sink, quiet: bool) -> RunResult:
             latest = f"#{record.number} {record.outcome.value} in {record.steps} steps"
             progress.update(task, completed=record.number, latest=latest)
 
-        return execute(cfg, sink, update)
+        return execute(cfg, sink, update, stop_requested=lambda: stops.received)

@@ -7,6 +7,7 @@ strength 0). Giving each HOSV a role through ``rule_sets={index: RuleSet}`` scri
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Callable
 from typing import Any
 
@@ -16,6 +17,15 @@ from truss_des.config import Config, build_config
 from truss_des.sim.learner import Episode, make_agents, simulate
 from truss_des.sim.rules import RuleSet, rule_set_from_mapping
 from truss_des.sim.truss import Truss
+
+# A shell starts a job it runs in the background without job control (`pytest ... &` in a script, a
+# tool that runs commands that way) with SIGINT and SIGQUIT ignored, and an ignored signal stays ignored
+# through fork and exec: every truss-des process the tests start would then ignore the SIGINT they send
+# it (Python installs no KeyboardInterrupt handler for an ignored SIGINT), and a test of Ctrl-C waits
+# for a run that goes on and on. Tests of Ctrl-C mean a terminal's Ctrl-C: SIGINT gets Python's usual
+# handler here, so the commands they start begin with its default action as in a terminal.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # condition "previous-action location beams-remain connected" -> action
 # actions: 0 stay, 1 bring a beam to a construction location, 2 go to a connecting location, 3 back to the JEM

@@ -5,11 +5,13 @@ that says how far the run got, and no writer process behind."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sqlite3
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -17,6 +19,7 @@ import pytest
 from proc_support import alive, children
 from db_support import dump, pg_schema_url, small_config
 
+from truss_des.db import background as background_module
 from truss_des.db.store import open_store
 from truss_des.errors import StoreError
 from truss_des.runner import execute
@@ -190,10 +193,61 @@ def test_a_hand_over_cut_by_ctrl_c_leaves_whole_iterations_and_an_exact_count(tm
     assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", len(stored))]
 
 
-def start_run(db: Path) -> tuple[subprocess.Popen, list[int]]:
-    """A `truss-des run` that has stored some iterations; returns it and its writer process."""
-    process = subprocess.Popen([EXE, "run", "--db", str(db), *ENDLESS], stdout=subprocess.PIPE,
+def test_ctrl_c_right_after_a_batch_is_handed_over_stores_it_once_and_says_interrupted(tmp_path, monkeypatch):
+    """A KeyboardInterrupt just after the writer process was handed a batch, before the store forgot it:
+    the batch is committed once (not written again by finish_run, which failed on the duplicate key and
+    left the run 'running'), and the run is 'interrupted' with exactly the stored iterations."""
+    db = tmp_path / "handed.db"
+    handed = background_module.BackgroundWriter.submit
+
+    def submit_then_interrupt(self, entries):
+        handed(self, entries)
+        if self._handed == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(background_module.BackgroundWriter, "submit", submit_then_interrupt)
+    with open_store(db, background=True, batch_rows=1) as store, pytest.raises(KeyboardInterrupt):
+        execute(small_config(), store)
+    assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", 3)]
+    assert assert_whole_iterations(db) == [1, 2, 3]
+
+
+def test_ctrl_c_while_the_writer_process_starts_leaves_no_writer_process(tmp_path, monkeypatch):
+    """SIGINT while the writer process is being started (blocked until it runs): the KeyboardInterrupt
+    comes out of open_store, and the writer process, sent nothing yet, is already gone."""
+    started = []
+    popen = subprocess.Popen
+
+    def popen_then_sigint(*args, **kwargs):
+        started.append(popen(*args, **kwargs))
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)  # blocked here: it waits
+        return started[-1]
+
+    monkeypatch.setattr(subprocess, "Popen", popen_then_sigint)
+    with pytest.raises(KeyboardInterrupt):
+        open_store(tmp_path / "starting.db", background=True)
+    assert len(started) == 1 and started[0].poll() is not None
+
+
+@pytest.fixture
+def reap():
+    """``reap(process)``: SIGKILL the process group of ``process`` after the test if it still runs, so a
+    test that fails (a run that did not stop, say) leaves no run computing behind it."""
+    processes = []
+    yield processes.append
+    for process in processes:
+        if process.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
+            process.communicate()
+
+
+def start_run(db: Path, reap, prefix: list[str] | None = None) -> tuple[subprocess.Popen, list[int]]:
+    """A `truss-des run` (behind ``prefix``, a command that execs it) that has stored some iterations;
+    returns it and its writer process."""
+    process = subprocess.Popen([*(prefix or []), EXE, "run", "--db", str(db), *ENDLESS], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, start_new_session=True)  # a group of its own
+    reap(process)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and process.poll() is None:
         if db.exists():
@@ -219,11 +273,11 @@ def wait_gone(pids: list[int], seconds: float = 30) -> None:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
-def test_kill_9_of_a_run_leaves_whole_iterations_and_no_writer_process(tmp_path):
+def test_kill_9_of_a_run_leaves_whole_iterations_and_no_writer_process(tmp_path, reap):
     """SIGKILL of `truss-des run` mid-run: its writer process exits by itself, the database is intact,
     holds whole iterations only (numbered 1..n), and the run says 'running' (the process died)."""
     db = tmp_path / "killed.db"
-    process, writers = start_run(db)
+    process, writers = start_run(db, reap)
     process.kill()
     process.communicate(timeout=30)
     wait_gone(writers)
@@ -233,11 +287,11 @@ def test_kill_9_of_a_run_leaves_whole_iterations_and_no_writer_process(tmp_path)
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
-def test_sigint_of_a_run_exits_130_interrupted_with_the_stored_count_and_no_writer_process(tmp_path):
+def test_sigint_of_a_run_exits_130_interrupted_with_the_stored_count_and_no_writer_process(tmp_path, reap):
     """SIGINT to the run's whole process group (what Ctrl-C in a terminal does): exit 130, status
     'interrupted' whose iterations equal the stored ones, and the writer process has exited."""
     db = tmp_path / "stopped.db"
-    process, writers = start_run(db)
+    process, writers = start_run(db, reap)
     os.killpg(process.pid, signal.SIGINT)
     out, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
@@ -246,3 +300,85 @@ def test_sigint_of_a_run_exits_130_interrupted_with_the_stored_count_and_no_writ
     stored = assert_whole_iterations(db)
     assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", len(stored))]
     assert stored == list(range(1, len(stored) + 1)) and stored
+
+
+# `truss-des run` with SIGINT sent to itself from inside an HOSV's SimPy process, just after the
+# iteration's end event was scheduled (the first deadlock from iteration AT on). SimPy catches the
+# KeyboardInterrupt as the process's failure, and env.run(until=end) returns at the end event first, so
+# it is never raised: the run went on to its budget (here 10^6 iterations) as if no signal had come.
+SIGINT_INSIDE_SIMPY = """
+import os, signal, sys
+from truss_des.sim import world
+from truss_des.cli.main import app
+
+AT = int(sys.argv.pop(1))
+state = {"iteration": 0, "sent": False}
+init, declare = world.World.__init__, world.World.declare_deadlock
+
+def counted(self, *args, **kwargs):
+    state["iteration"] += 1
+    init(self, *args, **kwargs)
+
+def declare_then_sigint(self, hosv):
+    declare(self, hosv)
+    if state["iteration"] >= AT and not state["sent"]:
+        state["sent"] = True
+        print(f"SIGINT in iteration {state['iteration']}", file=sys.stderr, flush=True)
+        os.kill(os.getpid(), signal.SIGINT)  # handled at once, in this HOSV's SimPy process
+
+world.World.__init__, world.World.declare_deadlock = counted, declare_then_sigint
+app(prog_name="truss-des")
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigint_that_simpy_swallows_still_stops_the_run_before_storing_the_cut_iteration(tmp_path, reap):
+    """The SIGINT lands where SimPy swallows its KeyboardInterrupt: the run still exits 130 at once,
+    'interrupted' with iterations 1..K-1 stored (K, cut where SimPy caught it, is not), no writer left."""
+    db = tmp_path / "swallowed.db"
+    process = subprocess.Popen([sys.executable, "-c", SIGINT_INSIDE_SIMPY, "400", "run", "--db", str(db), *ENDLESS],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    reap(process)
+    writers: set[int] = set()  # its writer process (not `git rev-parse`, which begin_run runs too)
+    deadline = time.monotonic() + 60
+    while process.poll() is None and time.monotonic() < deadline:
+        writers.update(pid for pid in children(process.pid) if b"truss_des.db.background" in cmdline(pid))
+        time.sleep(0.02)
+    out, err = process.communicate(timeout=1)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    cut = int(err.split("SIGINT in iteration ")[1].split()[0])
+    stored = assert_whole_iterations(db)
+    assert stored == list(range(1, cut))
+    assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", cut - 1)]
+    assert len(writers) == 1, writers
+    wait_gone(list(writers), 5)
+
+
+def cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+IGNORING_SIGINT = [sys.executable, "-c",
+                   "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); os.execv(sys.argv[1], sys.argv[1:])"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_run_started_with_sigint_ignored_keeps_ignoring_it_and_stops_on_sigterm(tmp_path, reap):
+    """Started with SIGINT ignored (a shell's background job without job control: how the Ctrl-C test
+    once waited 60 s for a run that went on): SIGINT is left ignored, as whoever started it asked, and
+    SIGTERM stops it as usual — exit 130, 'interrupted' with the stored count, no writer left."""
+    db = tmp_path / "ignoring.db"
+    process, writers = start_run(db, reap, IGNORING_SIGINT)
+    os.killpg(process.pid, signal.SIGINT)
+    time.sleep(1)
+    assert process.poll() is None
+    os.killpg(process.pid, signal.SIGTERM)
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    wait_gone(writers, 5)
+    stored = assert_whole_iterations(db)
+    assert rows(db, "SELECT status, iterations FROM runs") == [("interrupted", len(stored))]

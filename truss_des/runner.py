@@ -4,6 +4,14 @@ The simulation yields typed records (:mod:`truss_des.sim.records`); a *sink* sto
 sink protocol is small on purpose — begin, one call per iteration, finish — so the database layer
 (:mod:`truss_des.db`), a test double or nothing at all can sit behind it. Interruptions are not
 swallowed: the sink is told the run was ``interrupted`` (or ``failed``) and the exception goes on.
+
+Python itself swallows a KeyboardInterrupt in a few places, and the simulation is one: SimPy turns an
+exception raised inside a process into a failed process event, and when the iteration's end event is
+already scheduled ahead of it, ``env.run(until=end)`` returns at the end and the failure is never
+raised (a finaliser, too, prints "Exception ignored" and carries on). A caller that turns signals into
+KeyboardInterrupt passes ``stop_requested``, and :func:`execute` raises one itself at the next
+iteration when a signal came and its KeyboardInterrupt did not arrive: the iteration it landed in, cut
+where SimPy caught it, is not stored.
 """
 
 from __future__ import annotations
@@ -45,8 +53,12 @@ def execute(
     *,
     sweep_id: int | None = None,
     run_key: str | None = None,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> RunResult:
-    """Learn until convergence or budget, storing every iteration in ``sink`` when one is given."""
+    """Learn until convergence or budget, storing every iteration in ``sink`` when one is given.
+
+    ``stop_requested()`` true (a stop signal came) interrupts the run before the next iteration is
+    stored, as the signal's own KeyboardInterrupt would have if it had not been swallowed."""
     started = time.perf_counter()
     run = LearningRun(config)
     run_id = sink.begin_run(config, sweep_id=sweep_id, run_key=run_key) if sink is not None else None
@@ -54,12 +66,16 @@ def execute(
     stored = 0  # iterations handed to the sink: an unfinished run's summary counts only those
     try:
         for record in run:
+            if stop_requested is not None and stop_requested():
+                raise KeyboardInterrupt  # its own was swallowed (in SimPy, say): this iteration may be cut
             fired += record.fired_count
             if sink is not None:
                 sink.add_iteration(run_id, record)
             stored = record.number
             if on_iteration is not None:
                 on_iteration(record, run)
+        if stop_requested is not None and stop_requested():
+            raise KeyboardInterrupt  # it came, and was swallowed, while the last iteration was stored
     except KeyboardInterrupt:
         if sink is not None:
             sink.finish_run(run_id, _partial(run, stored), "interrupted", time.perf_counter() - started)

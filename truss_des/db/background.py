@@ -50,6 +50,7 @@ import socket
 import struct
 import subprocess
 import sys
+import time
 from collections import deque
 from collections.abc import Iterator
 
@@ -77,26 +78,40 @@ class BackgroundWriter:
     def __init__(self, url: URL) -> None:
         self._url = url
         ours, theirs = socket.socketpair()
-        # blocked, not ignored, in this thread while the child starts: a signal for this process waits
-        # until the unblock below (or goes to another thread), and the child inherits the mask through
-        # exec, so it cannot die of one before it ignores them (_ignore_stop_signals)
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, ())  # as it is now (unchanged): restored whatever happens
+        process = None
         try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-m", "truss_des.db.background", str(theirs.fileno())], pass_fds=(theirs.fileno(),),
-                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, start_new_session=True)
+            # blocked, not ignored, in this thread while the child starts: a signal for this process waits
+            # until the unblock below (or goes to another thread), and the child inherits the mask through
+            # exec, so it cannot die of one before it ignores them (_ignore_stop_signals)
+            signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+            try:
+                process = subprocess.Popen(
+                    [sys.executable, "-m", "truss_des.db.background", str(theirs.fileno())],
+                    pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                    start_new_session=True)
+            finally:
+                theirs.close()  # only the child holds its end: its exit is our end of file, and ours its
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # one that came meanwhile lands here
+            ours.setblocking(False)
         except BaseException:
+            # a KeyboardInterrupt at the unblock above, or one already on its way as the signals were
+            # blocked (then raised before the finally): unblock, and stop the child, sent nothing yet,
+            # rather than leave it waiting for a URL until this process exits
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            theirs.close()
             ours.close()
+            if process is not None:
+                process.kill()
+                process.wait()
             raise
-        finally:
-            theirs.close()  # only the child holds its end: its exit is our end of file, and ours its
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-        ours.setblocking(False)
+        self._process = process
         self._sock = ours
         self._out: deque[memoryview] = deque([memoryview(_frame(url.render_as_string(hide_password=False)))])
         self._queued = 0  # bytes in self._out (approximate: only used to bound memory)
         self._in = bytearray()
         self._handed = 0  # batches queued
+        self._last: list | None = None  # the entries of the batch queued last (the very list)
         self._committed = 0  # highest batch the child acknowledged as committed
         self._gone = False  # the child's end is closed: it exited or died
         self._broken = False  # an exception cut a transfer's bookkeeping: send nothing more
@@ -184,10 +199,16 @@ class BackgroundWriter:
             self._out.append(frame)
             self._handed += 1
             self._queued += len(frame)
+            self._last = entries
         self._transfer()
         if self._queued > MAX_QUEUED_BYTES:
             self._await(lambda: self._queued <= MAX_QUEUED_BYTES // 2)
             self._raise_failure()
+
+    def holds(self, entries: list) -> bool:
+        """Whether ``entries`` — the very list — was queued by the last :meth:`submit` (an interruption
+        that lands after it returned, before the caller forgot them, leaves the caller holding them)."""
+        return entries is self._last
 
     def failure(self) -> StoreError | None:
         """The child's error, or an error saying it stopped before committing what it was handed."""
@@ -239,11 +260,20 @@ class BackgroundWriter:
         return failure
 
     def _stop_child(self) -> None:
-        """Close our sending side (the child sees end of file after its whole messages) and reap it."""
+        """Close our sending side (the child sees end of file after its whole messages) and reap it.
+
+        Until it exits, its replies are read (and dropped: what is stored is counted from the database),
+        so a child with many batches left is never stuck writing a reply nobody reads."""
         with contextlib.suppress(OSError):
             self._sock.shutdown(socket.SHUT_WR)
+        deadline = time.monotonic() + STOP_TIMEOUT
+        with contextlib.suppress(OSError), selectors.DefaultSelector() as selector:
+            selector.register(self._sock, selectors.EVENT_READ)
+            while self._process.poll() is None and time.monotonic() < deadline:
+                if selector.select(1.0) and not self._sock.recv(1 << 16):
+                    break  # its end is closed: it is exiting
         try:
-            self._process.wait(STOP_TIMEOUT)
+            self._process.wait(max(deadline - time.monotonic(), 0.1))
         except subprocess.TimeoutExpired:  # pragma: no cover - a child that neither commits nor fails
             self._process.kill()  # SIGKILL (it ignores SIGTERM) mid-transaction: the database rolls it back
             self._process.wait(10)

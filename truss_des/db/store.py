@@ -170,7 +170,8 @@ class RunStore:
         if self._background is None:
             self.flush()
         elif self._writer.pending:
-            self._background.submit(self._writer.entries())
+            if not self._background.holds(self._writer.entries()):  # else handed, then cut before forgotten
+                self._background.submit(self._writer.entries())
             self._writer.written()
 
     def flush(self) -> None:
@@ -245,6 +246,8 @@ class RunStore:
             raise ValueError(f"unknown run status {status!r}; allowed: {', '.join(RUN_STATUSES)}")
         failure = None
         if self._background is not None:
+            if self._background.holds(self._writer.entries()):
+                self._writer.written()  # an interruption came between handing them over and forgetting them
             if status == "complete":
                 self._background.wait()
             else:
@@ -438,4 +441,8 @@ def open_store(target: str | Path | URL, *, batch_rows: int | None = None, batch
             writer = BackgroundWriter(url)
         except (OSError, ValueError):  # no processes left under ulimit, no pass_fds (Windows): in-process
             writer = None
+        except BaseException:  # a KeyboardInterrupt while it started (it stopped its child)
+            connection.close()
+            engine.dispose()
+            raise
     return RunStore(engine, connection, url, TraceWriter(batch_rows, batch_seconds), writer)
