@@ -209,12 +209,16 @@ class Hosv:
                 if not request.triggered:
                     return (yield from self._wait_for_slot(request, nxt, bay, patience))
             self._step_into(nxt, bay, request)
-        remaining = start + 1 - env.now
+        yield from self._end_of_step(start)
+        return True
+
+    def _end_of_step(self, start: float):
+        """Let the rest of the step that began at ``start`` pass, then arrive if this was the last cell."""
+        remaining = start + 1 - self.env.now
         if remaining > 0:
-            yield env.timeout(remaining)
+            yield self.env.timeout(remaining)
         if self.position == self.target_cell:
             self._arrive()
-        return True
 
     def _wait_for_slot(self, request, nxt: int, bay: int, patience: float):
         """Wait at most ``patience`` for ``request``, a slot in the full ``bay``, then step in; False if none came.
@@ -230,11 +234,7 @@ class Hosv:
             request.cancel()
             return False
         self._step_into(nxt, bay, request)
-        remaining = start + 1 - env.now
-        if remaining > 0:
-            yield env.timeout(remaining)
-        if self.position == self.target_cell:
-            self._arrive()
+        yield from self._end_of_step(start)
         return True
 
     # --- the process ---------------------------------------------------------------------------

@@ -161,8 +161,6 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
     appended, all without a Python call per firing.
     """
     columns: tuple[list, ...] = tuple([] for _ in FIRED_FIELDS)
-    (hosv_ids, orders, times, previous, location, remain, connected, rule_ids, actions, performed, positions,
-     before, deltas, after) = columns
     clip = config.learning.clip
     for hosv in episode.hosvs:
         trace = hosv.trace
@@ -175,21 +173,11 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
         hosv_before, hosv_after = zip(*apply_updates(hosv.agent.strengths, hosv_rules, hosv_deltas, clip))
         if None in hosv_rules:  # a firing without a rule received nothing
             hosv_deltas = [0.0 if rule is None else delta for rule, delta in zip(hosv_rules, hosv_deltas)]
-        hosv_previous, hosv_location, hosv_remain, hosv_connected = zip(*map(_STATES.__getitem__, states))
-        hosv_ids += [hosv.id] * n
-        orders += range(1, n + 1)
-        times += hosv_times
-        previous += hosv_previous
-        location += hosv_location
-        remain += hosv_remain
-        connected += hosv_connected
-        rule_ids += hosv_rules
-        actions += hosv_actions
-        performed += hosv_performed
-        positions += hosv_positions
-        before += hosv_before
-        deltas += hosv_deltas
-        after += hosv_after
+        state_fields = zip(*map(_STATES.__getitem__, states))  # previous action, location, remain, connected
+        parts = ([hosv.id] * n, range(1, n + 1), hosv_times, *state_fields, hosv_rules, hosv_actions,
+                 hosv_performed, hosv_positions, hosv_before, hosv_deltas, hosv_after)  # FiredRule's order
+        for column, part in zip(columns, parts, strict=True):
+            column += part
     return tuple(map(tuple, columns))
 
 
