@@ -84,13 +84,6 @@ class Hosv:
             return CONSTRUCTION if self.task == BUILD else CONNECTING
         return SPACE
 
-    def connected(self) -> int:
-        if not self.at_target:
-            return 0
-        if self.task == BUILD:
-            return int(self.world.beam_fixed[self.target])
-        return int(self.world.vertex_connected[self.target])
-
     def sense(self) -> int:
         """The state index of (previous action, location, beams remain, connected); inlined for speed."""
         world = self.world
