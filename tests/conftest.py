@@ -3,6 +3,10 @@
 A scripted rule set has exactly one rule for every local state its HOSV can reach, so roulette
 selection has a single candidate and always picks it (under ``zero_strength = "uniform"`` even at
 strength 0). Giving each HOSV a role through ``rule_sets={index: RuleSet}`` scripts a whole team.
+
+The simulation exists in two forms, the fast one and the plain reference one
+(:mod:`truss_des.sim.reference`); the ``form`` fixture runs each test that simulates on both, and
+``run_once`` simulates with it.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import pytest
 
 from truss_des.config import Config, build_config
 from truss_des.sim.learner import Episode, make_agents, simulate
+from truss_des.sim.reference import FORMS
 from truss_des.sim.rules import RuleSet, rule_set_from_mapping
 from truss_des.sim.truss import Truss
 
@@ -72,12 +77,19 @@ def team(roles: dict[str, RuleSet]) -> Callable[..., dict[int, RuleSet]]:
     return build
 
 
+@pytest.fixture(params=FORMS)
+def form(request: pytest.FixtureRequest) -> str:
+    """Each form of the simulation in turn ("fast", "reference"): a test that takes it runs on both."""
+    return request.param
+
+
 @pytest.fixture
-def run_once() -> Callable[[dict[str, Any], dict[int, RuleSet]], Episode]:
-    """Validate a configuration mapping and simulate one iteration with the given per-HOSV rule sets."""
+def run_once(form: str) -> Callable[[dict[str, Any], dict[int, RuleSet]], Episode]:
+    """Validate a configuration mapping and simulate one iteration with the given per-HOSV rule sets
+    (on both forms: a test that uses this runs once per form)."""
 
     def run(data: dict[str, Any], rule_sets: dict[int, RuleSet]) -> Episode:
         config: Config = build_config(data)
-        return simulate(config, Truss(config.truss.triangles), make_agents(config, rule_sets))
+        return simulate(config, Truss(config.truss.triangles), make_agents(config, rule_sets), form=form)
 
     return run

@@ -220,11 +220,11 @@ def test_convergence_tolerance_is_a_relative_spread():
     assert [tight.add(Outcome.COMPLETE, s) for s in (10, 11)] == [False, False]
 
 
-def test_scripted_team_converges_after_one_window(team):
+def test_scripted_team_converges_after_one_window(team, form):
     """A deterministic cooperative team completes identically every iteration and converges at `window`."""
     config = build_config({"hosv": 3, "truss": {"triangles": 1},
                            "convergence": {"window": 4, "max_iterations": 10}})
-    run = LearningRun(config, rule_sets=team("builder", "builder", "connector"))
+    run = LearningRun(config, rule_sets=team("builder", "builder", "connector"), form=form)
     records = list(run)
     summary = run.summary()
     assert [r.outcome for r in records] == [Outcome.COMPLETE] * 4

@@ -5,6 +5,7 @@ iterations of :class:`~truss_des.sim.learner.LearningRun` must keep the model's 
 in [0, 1] when clipping is on, time that never goes back, beams placed at most once at a time, fired
 rules that really match the state they fired in, numbered 1..n, and deadlocks only where a wait
 really reached the period. ``World.place``/``unplace`` are wrapped by a spy (the model is not changed).
+Each property holds on both forms of the simulation (fast and reference).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from hypothesis import strategies as st
 
 from truss_des.config import METHODS, build_config
 from truss_des.sim.learner import LearningRun
+from truss_des.sim.reference import FORMS
 from truss_des.sim.records import Outcome
 from truss_des.sim.world import World
 
@@ -85,21 +87,22 @@ class PlacementSpy:
             patch.stop()
 
 
-def iterate(data: dict, iterations: int):
+def iterate(data: dict, iterations: int, form: str):
     """Build the configuration and run ``iterations`` learning iterations under the placement spy."""
     config = build_config(data)
-    run = LearningRun(config)
+    run = LearningRun(config, form=form)
     with PlacementSpy() as spy:
         records = [run.step() for _ in range(iterations)]
     return config, run, records, spy
 
 
+@pytest.mark.parametrize("form", FORMS)
 @SETTINGS
 @given(configurations(), st.integers(1, 3))
-def test_strengths_stay_in_bounds_and_updates_add_up(data, iterations):
+def test_strengths_stay_in_bounds_and_updates_add_up(form, data, iterations):
     """With clipping on, every strength before and after an update, and every agent's final strength,
     lies in [0, 1]; without it, after = before + delta; and a rule's next firing starts where its last ended."""
-    config, run, records, _ = iterate(data, iterations)
+    config, run, records, _ = iterate(data, iterations, form)
     clip = config.learning.clip
     for record in records:
         last: dict[tuple[int, int], float] = {}
@@ -120,12 +123,13 @@ def test_strengths_stay_in_bounds_and_updates_add_up(data, iterations):
         assert all(0.0 <= s <= 1.0 for agent in run.agents for s in agent.strengths)
 
 
+@pytest.mark.parametrize("form", FORMS)
 @SETTINGS
 @given(configurations(), st.integers(1, 3))
-def test_time_order_and_matching_of_every_fired_rule(data, iterations):
+def test_time_order_and_matching_of_every_fired_rule(form, data, iterations):
     """Within an HOSV's trace, orders run 1..n, simulated time never goes back, never passes the
     iteration's end, and every fired rule's condition matches the state it fired in (its action is the rule's)."""
-    config, run, records, _ = iterate(data, iterations)
+    config, run, records, _ = iterate(data, iterations, form)
     for record in records:
         by_hosv: dict[int, list] = {}
         for fired in record.fired:
@@ -146,12 +150,13 @@ def test_time_order_and_matching_of_every_fired_rule(data, iterations):
                 assert fired.action == rule.action
 
 
+@pytest.mark.parametrize("form", FORMS)
 @SETTINGS
 @given(configurations(), st.integers(1, 3))
-def test_beams_are_placed_at_most_once_at_a_time(data, iterations):
+def test_beams_are_placed_at_most_once_at_a_time(form, data, iterations):
     """No beam is placed while in place or removed while not; an iteration never counts more placed beams
     than the truss has, nor more connected vertices; a completed iteration has connected them all."""
-    config, _, records, spy = iterate(data, iterations)
+    config, _, records, spy = iterate(data, iterations, form)
     assert spy.violations == []
     beams, vertices = 2 * config.truss.triangles + 1, config.truss.triangles + 2
     for record in records:
@@ -165,12 +170,13 @@ def test_beams_are_placed_at_most_once_at_a_time(data, iterations):
             assert len(held) == len(set(held)), f"two HOSVs hold the same beam: {held}"
 
 
+@pytest.mark.parametrize("form", FORMS)
 @SETTINGS
 @given(configurations(), st.integers(1, 4))
-def test_every_deadlock_names_a_wait_that_reached_the_period(data, iterations):
+def test_every_deadlock_names_a_wait_that_reached_the_period(form, data, iterations):
     """A deadlock is recorded only when the detecting HOSV's wait began at least one period before the
     detection time; every recorded wait began at or before it; other outcomes carry no deadlock record."""
-    config, _, records, _ = iterate(data, iterations)
+    config, _, records, _ = iterate(data, iterations, form)
     period = config.deadlock_period
     for record in records:
         deadlock = record.deadlock
@@ -190,9 +196,9 @@ def test_every_deadlock_names_a_wait_that_reached_the_period(data, iterations):
             assert set(wait.blocked_by) <= set(range(config.hosv))
 
 
-def test_the_placement_spy_sees_the_model_place_beams():
+def test_the_placement_spy_sees_the_model_place_beams(form):
     """The spy is really in the model's path: a default five-HOSV iteration places beams through it."""
-    _, _, records, spy = iterate({"hosv": 5, "seed": 1}, 2)
+    _, _, records, spy = iterate({"hosv": 5, "seed": 1}, 2, form)
     assert spy.placed > 0 and spy.violations == []
 
 
@@ -205,12 +211,12 @@ BUG_NEGATIVE_PATIENCE = {
 }
 
 
-def test_decision_point_wait_past_the_period_does_not_crash():
+def test_decision_point_wait_past_the_period_does_not_crash(form):
     """A decision-point HOSV whose wait outlasts the period through refused actions is a deadlock, not a crash.
 
     Found by Hypothesis: it used to wait again with patience period - (now - wait_since) < 0.
     """
-    record = LearningRun(build_config(BUG_NEGATIVE_PATIENCE)).step()
+    record = LearningRun(build_config(BUG_NEGATIVE_PATIENCE), form=form).step()
     assert record.outcome.value == "deadlock"
     detector = record.deadlock.waits[record.deadlock.detected_by]
     assert (detector.waiting_for, detector.since, record.deadlock.time) == ("connection", 1, 2)
@@ -225,13 +231,13 @@ BUG_WAIT_ENDED_AT_DETECTION = {
 }
 
 
-def test_deadlock_snapshot_names_the_detecting_wait():
+def test_deadlock_snapshot_names_the_detecting_wait(form):
     """Every deadlock's snapshot shows the detecting HOSV waiting, since at least one period before.
 
     Found by Hypothesis: a wait resolved at the very instant it reached the period (its beam connected
     by an arrival processed later in the same instant) used to be declared a deadlock.
     """
-    run = LearningRun(build_config(BUG_WAIT_ENDED_AT_DETECTION))
+    run = LearningRun(build_config(BUG_WAIT_ENDED_AT_DETECTION), form=form)
     for _ in range(2):
         record = run.step()
         if record.deadlock is not None:

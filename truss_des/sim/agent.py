@@ -17,13 +17,16 @@ _BUFFER = 4096
 class Agent:
     """Rule strengths plus roulette selection over a precomputed state -> matching-rules table."""
 
-    __slots__ = ("id", "rule_set", "table", "actions", "strengths", "initial", "_rng", "_draws", "_next", "zero_uniform")
+    __slots__ = ("id", "rule_set", "table", "only", "actions", "strengths", "initial", "_rng", "_draws", "_next",
+                 "zero_uniform")
 
     def __init__(self, hosv_id: int, rule_set: RuleSet, initial_strength: float, rng: np.random.Generator,
                  zero_strength: str = "uniform") -> None:
         self.id = hosv_id
         self.rule_set = rule_set
         self.table = rule_set.matching_table()
+        # per state, the one matching rule when exactly one matches, else None (Hosv.life's shortcut)
+        self.only = tuple(rules[0] if len(rules) == 1 else None for rules in self.table)
         self.actions = tuple(rule.action for rule in rule_set.rules)
         self.strengths = rule_set.initial_strengths(initial_strength)
         self.initial = list(self.strengths)

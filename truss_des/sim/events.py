@@ -1,23 +1,30 @@
-"""Lean SimPy events for the hot path: one or two of them are made per fired rule.
+"""The one module that touches SimPy's internals: lean events for the hot path, and the helpers around them.
 
-Each class is an ordinary :class:`simpy.events.Event` that SimPy processes like any other; only its
-construction is written out. They are scheduled exactly as SimPy's own ``env.timeout(1)`` and
-``a | b`` are — same time, same priority, an id from the same counter at the same moment — so a
-run's event order, and hence its trace, is the one the plain SimPy forms give (a test compares
-them). What they leave out is bookkeeping the model never reads: a Timeout's stored delay, and a
-Condition's value, event list and callback clean-up.
+Everything here that reads or writes a private attribute of SimPy — the environment's ``_queue``,
+``_eid`` and ``_now``, an event's ``_ok`` and ``_value``, a process's ``_generator`` and ``_target``,
+an object's ``__dict__`` — does so because the model needs it for speed or for freeing memory, and
+does so here only, so that a SimPy release that moves them (the dependency is bounded to ``<5``)
+means reading one module. The rest of the package uses SimPy's public API and these named helpers.
 
-Scheduling pushes onto the environment's queue as :meth:`simpy.Environment.schedule` does, without
-the extra call; ``_queue``, ``_eid`` and ``_now`` are SimPy 4's environment internals.
+The lean events are ordinary :class:`simpy.events.Event` objects that SimPy processes like any
+other; only their construction is written out. They are scheduled exactly as SimPy's own
+``env.timeout(1)`` and ``a | b`` are — same time, same priority, an id from the same counter at the
+same moment — so a run's event order, and hence its trace, is the one the plain SimPy forms of
+:mod:`truss_des.sim.reference` give (``tests/test_sim_fast_path.py`` compares the two). What they
+leave out is bookkeeping the model never reads: a Timeout's stored delay, and a Condition's value,
+event list and callback clean-up. Scheduling pushes onto the environment's queue as
+:meth:`simpy.Environment.schedule` does, without the extra call.
 
 :class:`DecisionPhase` and :class:`Step` are also reusable: an HOSV waits on one of them at a time,
 so once SimPy has processed it, the HOSV's loop schedules the same object once more instead of
-making a new one (``Hosv.life``; the event SimPy sees is as new: pending, with an empty callback
-list, and a fresh id).
+making a new one (``Hosv.life``, through :func:`scheduler`; the event SimPy sees is as new: pending,
+with an empty callback list, and a fresh id). :class:`FirstOf` is reused the same way
+(:meth:`FirstOf.rearm`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from heapq import heappush
 
 import simpy
@@ -42,7 +49,7 @@ class Recurring(simpy.events.Event):
 
     @classmethod
     def idle(cls, env: simpy.Environment):
-        """Made but not scheduled: it looks processed until its process schedules it."""
+        """Made but not scheduled: it looks processed until its process schedules it (with :func:`scheduler`)."""
         event = cls.__new__(cls)
         event.env, event.callbacks, event._ok, event._value = env, None, True, None
         return event
@@ -73,7 +80,7 @@ class FirstOf(simpy.events.Event):
 
     Triggered, at normal priority, by whichever of the two is processed first — as SimPy's
     Condition is, at the same moment — with the value ``None``. The later one's callback finds it
-    triggered and does nothing; so one that is reused (``Hosv.life``) must not wait again while
+    triggered and does nothing; so one that is reused (:meth:`rearm`) must not wait again while
     either of its previous two events may still call it.
     """
 
@@ -91,9 +98,60 @@ class FirstOf(simpy.events.Event):
         event.env, event.callbacks, event._ok, event._value = env, None, True, None
         return event
 
+    def rearm(self, first: simpy.Event, second: simpy.Event) -> None:
+        """Wait afresh for the first of two new pending events, as ``FirstOf(env, first, second)`` would."""
+        self.callbacks, self._value = [], PENDING
+        check = self._check
+        first.callbacks.append(check)
+        second.callbacks.append(check)
+
     def _check(self, event: simpy.Event) -> None:
         if self._value is PENDING:
             self._ok = True
             self._value = None
             env = self.env
             heappush(env._queue, (env._now, NORMAL, next(env._eid), self))
+
+
+# --- helpers for the plain forms and the hot loop --------------------------------------------------
+
+
+def schedule_now(env: simpy.Environment, event: simpy.Event, priority: int) -> simpy.Event:
+    """Trigger ``event`` (value None) and schedule it for now with ``priority``, through SimPy's own
+    :meth:`~simpy.Environment.schedule`: what ``event.succeed()`` does, at a priority of one's choosing."""
+    event._ok = True
+    event._value = None
+    env.schedule(event, priority)
+    return event
+
+
+def scheduler(env: simpy.Environment) -> tuple[list, Iterator[int]]:
+    """The environment's event queue and event-id counter, for a loop too hot for a call per event.
+
+    With them, ``heappush(queue, (time, priority, next(ids), event))`` schedules ``event`` exactly as
+    :meth:`simpy.Environment.schedule` does (the queue's entries are SimPy 4's ``(time, priority, id,
+    event)``), for an event that is already triggered, such as a :class:`Recurring` one made idle.
+    """
+    return env._queue, env._eid
+
+
+# --- freeing an ended iteration --------------------------------------------------------------------
+
+
+def close_process(process: simpy.Process) -> None:
+    """Finish a process that will never be resumed and cut it from the event it waits for.
+
+    Its generator's frame goes (and with it the requests it holds, which name the process), and the
+    event no longer refers back to the process through its callback list.
+    """
+    process._generator.close()
+    target = process._target
+    if target is not None and target.callbacks:
+        target.callbacks = None
+    process._target = None
+
+
+def clear(obj: simpy.Environment | simpy.Resource) -> None:
+    """Drop everything an ended environment or resource holds: both refer to themselves (their event
+    constructors are bound methods stored on them), which only the garbage collector would undo."""
+    obj.__dict__.clear()

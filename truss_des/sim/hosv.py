@@ -14,17 +14,23 @@ Two firing modes (SPEC open choice 5):
 
 In both, moving into a full bay is ``request | timeout(patience)`` — the resource-contention
 timeout that detects deadlock kind (c).
+
+Every-step mode runs in one of two forms that give the same runs bit for bit: the fast
+:meth:`Hosv.life`, and the plain reference form of :mod:`truss_des.sim.reference`, built from this
+class's delegated methods (:meth:`Hosv._fire`, :meth:`Hosv._move_one_cell`). Decision-point mode
+runs the delegated methods in both forms, with lean or with SimPy's own events.
 """
 
 from __future__ import annotations
 
 from heapq import heappush
+from itertools import count
 
 import simpy
-from simpy.events import NORMAL, PENDING
 
+from truss_des.sim import reference
 from truss_des.sim.agent import Agent
-from truss_des.sim.events import DECISION_PRIORITY, DecisionPhase, FirstOf, Step
+from truss_des.sim.events import DecisionPhase, FirstOf, Step, scheduler
 from truss_des.sim.world import World
 
 BUILD, CONNECT, RETURN = 1, 2, 3
@@ -38,9 +44,12 @@ class Hosv:
 
     __slots__ = ("agent", "id", "world", "env", "every_step", "period", "actions", "position", "bay_request",
                  "task", "target", "target_cell", "at_target", "carrying", "previous_action", "wait_since",
-                 "blocked_since", "blocked_bay", "signal", "trace")
+                 "blocked_since", "blocked_bay", "signal", "trace", "decision_phase", "first_of")
 
-    def __init__(self, agent: Agent, world: World, every_step: bool, period: int) -> None:
+    def __init__(self, agent: Agent, world: World, every_step: bool, period: int, plain_events: bool = False) -> None:
+        """``plain_events``: make the events of the delegated methods with SimPy's own constructors
+        (the reference form, :mod:`truss_des.sim.reference`) instead of the lean ones of
+        :mod:`truss_des.sim.events`; the run is the same either way."""
         self.agent = agent
         self.id = agent.id
         self.world = world
@@ -63,6 +72,10 @@ class Hosv:
         # what it fired, flat: (time, state, rule, action, performed, position) per firing, one after
         # the other; plain numbers in one list, so millions of firings leave the garbage collector idle
         self.trace: list[int | bool | None] = []
+        if plain_events:
+            self.decision_phase, self.first_of = reference.decision_phase, reference.first_of
+        else:
+            self.decision_phase, self.first_of = DecisionPhase, FirstOf
 
     @property
     def fired(self) -> list[tuple[int, int, int | None, int, bool, int]]:
@@ -85,7 +98,11 @@ class Hosv:
         return SPACE
 
     def sense(self) -> int:
-        """The state index of (previous action, location, beams remain, connected); inlined for speed."""
+        """The state index of (previous action, location, beams remain, connected): the detector.
+
+        Both forms of the process call this one function for every fired rule (:meth:`life`
+        through a local name), so the local state the rules match is defined here only.
+        """
         world = self.world
         if self.position == 0:
             location, connected = JEM, 0
@@ -222,7 +239,7 @@ class Hosv:
         start = env.now
         if self.blocked_since is None:
             self.blocked_since, self.blocked_bay = start, bay
-        yield FirstOf(env, request, env.timeout(patience))  # request | timeout
+        yield self.first_of(env, request, env.timeout(patience))  # request | timeout
         if not request.triggered:
             request.cancel()
             return False
@@ -245,57 +262,48 @@ class Hosv:
         return performed and action != 0 and self.task is not None and not self.at_target
 
     def life(self):
-        """Every-step mode: one fired rule and one action per step.
+        """Every-step mode: one fired rule and one action per step; the fast form of :func:`reference.life`.
 
         The hot loop of the whole tool (one pass per fired rule), so the common cases are written
-        out here rather than delegated to :meth:`sense`, :meth:`_fire`, :meth:`Agent.choose` and
+        out here rather than delegated to :meth:`_fire`, :meth:`Agent.choose` and
         :meth:`_move_one_cell`: the once-per-instant deadlock check is skipped without a call when
-        another HOSV already made it, a single matching rule is taken without the roulette, and a
-        move into open space or into a bay with room is done in place, and a move into a full bay
-        waits as :meth:`_wait_for_slot` does. Its two events are the recurring ones of
-        :mod:`truss_des.sim.events`. The events scheduled, their order and the trace are exactly
-        those of the delegated form with SimPy's own events (``tests/test_sim_fast_path.py``).
+        another HOSV already made it, a single matching rule is taken without the roulette, a move
+        into open space or into a bay with room is done in place, and a move into a full bay waits
+        as :meth:`_wait_for_slot` does. Sensing is not written out: :meth:`sense` is the one
+        definition of the state. Its events are the reusable ones of :mod:`truss_des.sim.events`.
+        The events scheduled, their order and the trace are exactly those of the reference form
+        (``tests/test_sim_fast_path.py``; every simulation test runs on both).
         """
         env, world = self.env, self.world
-        end = world.end
         agent = self.agent
-        choose, decide, record = agent.choose, self.decide, self.trace.extend
-        table, strengths, zero_uniform = agent.table, agent.strengths, agent.zero_uniform
+        choose, decide, record, sense = agent.choose, self.decide, self.trace.extend, self.sense
+        only, strengths, zero_uniform = agent.only, agent.strengths, agent.zero_uniform
         actions = self.actions
         cell_bay, bays = world.cell_bay, world.bays
-        beam_fixed, vertex_connected = world.beam_fixed, world.vertex_connected
         # one DecisionPhase and one Step, scheduled again and again (see sim/events.py),
         phase, tick = DecisionPhase.idle(env), Step.idle(env)
         wait = FirstOf.idle(env)  # and one request | tick, for a full bay
-        check = wait._check
-        queue, ids = env._queue, env._eid
-        while end._value is PENDING:  # not end.triggered, without the property call
+        # scheduled as env.schedule would, without the call: heappush(queue, (time, priority, next(ids), event))
+        queue, ids = scheduler(env)
+        phase_priority, tick_priority = phase.PRIORITY, tick.PRIORITY
+        # one pass per step: every way through it ends at now + 1 (at the tick, or after a full bay's
+        # wait, which the tick bounds), so the time is counted here rather than read from SimPy
+        for now in count(env.now):
+            if world.outcome is not None:  # world.end.triggered, as a plain attribute
+                return
             phase.callbacks = []
-            heappush(queue, (env._now, DECISION_PRIORITY, next(ids), phase))
+            heappush(queue, (now, phase_priority, next(ids), phase))
             yield phase
-            now = env._now
             if now == world.checked_at:
-                if end._value is not PENDING:
+                if world.outcome is not None:
                     return
             elif world.deadlocked_now():
                 return
-            # _fire() and sense(), written out
+            # _fire(), written out
             position = self.position
-            if position == 0:
-                location = connected = 0  # JEM
-            elif self.at_target:
-                if self.task == BUILD:
-                    location, connected = CONSTRUCTION, beam_fixed[self.target]
-                else:
-                    location, connected = CONNECTING, vertex_connected[self.target]
-            else:
-                location = SPACE
-                connected = 0
-            state = ((self.previous_action * 4 + location) * 2 + (world.stock > 0)) * 2 + connected
-            candidates = table[state]
-            if len(candidates) == 1 and (zero_uniform or strengths[candidates[0]] > 0.0):
-                rule = candidates[0]  # Agent.choose's first case, written out: most states have one rule
-            else:
+            state = sense()
+            rule = only[state]  # Agent.choose's first case, written out: most states have one rule
+            if rule is None or not (zero_uniform or strengths[rule] > 0.0):
                 rule = choose(state)
             action = 0 if rule is None else actions[rule]
             performed = decide(action) if action else True
@@ -307,7 +315,6 @@ class Hosv:
                 self.previous_action = 0
                 moving = False
             if moving:
-                position = self.position
                 direction = (self.target_cell > position) - (self.target_cell < position)
                 if direction:
                     nxt = position + direction
@@ -316,26 +323,25 @@ class Hosv:
                         self._step_into(nxt, bay, None)
                     else:
                         request = bays[bay].request()
-                        if request._value is PENDING:
+                        if not request.triggered:
                             # the bay is full: _wait_for_slot(request, nxt, bay, 1), written out, with
                             # the tick as its timeout (request | timeout(1))
                             if self.blocked_since is None:
                                 self.blocked_since, self.blocked_bay = now, bay
                             tick.callbacks = []
-                            heappush(queue, (now + 1, NORMAL, next(ids), tick))
-                            wait.callbacks, wait._value = [], PENDING  # FirstOf(env, request, tick), reused
-                            request.callbacks.append(check)
-                            tick.callbacks.append(check)
+                            heappush(queue, (now + 1, tick_priority, next(ids), tick))
+                            wait.rearm(request, tick)  # FirstOf(env, request, tick), reused
                             yield wait
-                            if request._value is PENDING:  # no slot came within the step
-                                bays[bay].put_queue.remove(request)  # request.cancel() of a pending request
+                            if not request.triggered:  # no slot came within the step
+                                request.cancel()
                                 continue
                             # a slot came within the step; if before the tick, the tick still fires at
                             # now + 1, normal priority, calling the triggered wait in vain: both are done
                             # before this HOSV's next decision reuses them
                             self._step_into(nxt, bay, request)
-                            if now + 1 > env._now:
-                                yield env.timeout(now + 1 - env._now)
+                            later = now + 1 - env.now
+                            if later > 0:
+                                yield env.timeout(later)
                             if self.position == self.target_cell:
                                 self._arrive()
                             continue
@@ -343,7 +349,7 @@ class Hosv:
             else:
                 self.blocked_since = self.blocked_bay = None
             tick.callbacks = []
-            heappush(queue, (now + 1, NORMAL, next(ids), tick))
+            heappush(queue, (now + 1, tick_priority, next(ids), tick))
             yield tick
             if moving and self.position == self.target_cell:
                 self._arrive()
@@ -352,7 +358,7 @@ class Hosv:
         """Decision-point mode: a rule fires at the JEM, on arrival, and when a wait ends."""
         env, world = self.env, self.world
         while not world.end.triggered:
-            yield DecisionPhase(env)
+            yield self.decision_phase(env)
             if world.deadlocked_now():
                 return
             action, performed = self._fire()
@@ -361,7 +367,7 @@ class Hosv:
                     patience = self.period if self.blocked_since is None else self.period - (env.now - self.blocked_since)
                     moved = yield from self._move_one_cell(max(patience, 0))
                     if not moved:  # the patience ran out: a deadlock, unless freed at this very instant
-                        yield DecisionPhase(env)
+                        yield self.decision_phase(env)
                         if world.deadlocked_now():
                             return
             elif action == 0 and self.wait_since is not None:

@@ -23,6 +23,7 @@ import simpy
 
 from truss_des.config import Config
 from truss_des.sim import deadlock as deadlocks
+from truss_des.sim import events, reference
 from truss_des.sim.agent import Agent
 from truss_des.sim.hosv import FIRING_FIELDS, Hosv
 from truss_des.sim.learning import apply_updates, completion_deltas, deadlock_deltas
@@ -72,18 +73,32 @@ class CountingEnvironment(simpy.Environment):
         super().step()
 
 
-def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bool = False) -> Episode:
-    """Run one iteration of the SimPy world with the agents' current strengths."""
+def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bool = False,
+             form: str = "fast") -> Episode:
+    """Run one iteration of the SimPy world with the agents' current strengths.
+
+    ``form`` is ``"fast"`` (:meth:`Hosv.life` and the lean events) or ``"reference"`` (the plain form
+    of :mod:`truss_des.sim.reference`): two implementations of one model, giving the same episode.
+    """
+    if form not in reference.FORMS:
+        raise ValueError(f"form {form!r}: expected one of {', '.join(reference.FORMS)}")
     env = CountingEnvironment() if count_events else simpy.Environment()
     world = World(env, config, truss)
     every_step = config.rules.firing == "every_step"
-    hosvs = [Hosv(agent, world, every_step, config.deadlock_period) for agent in agents]
+    plain = form == "reference"
+    hosvs = [Hosv(agent, world, every_step, config.deadlock_period, plain_events=plain) for agent in agents]
     world.hosvs = hosvs
-    processes = [env.process(hosv.life() if every_step else hosv.life_at_decision_points()) for hosv in hosvs]
+    if not every_step:
+        lives = [hosv.life_at_decision_points() for hosv in hosvs]
+    elif plain:
+        lives = [reference.life(hosv) for hosv in hosvs]
+    else:
+        lives = [hosv.life() for hosv in hosvs]
+    processes = [env.process(life) for life in lives]
     cap = env.timeout(config.iteration.max_steps)
-    cap.callbacks.append(lambda _: world.end.triggered or world.end.succeed(Outcome.STEP_CAP))
+    cap.callbacks.append(lambda _: world.finish(Outcome.STEP_CAP))
     env.run(until=world.end)
-    outcome = world.end.value
+    outcome = world.outcome
     record = deadlocks.record(world, hosvs) if outcome is Outcome.DEADLOCK else None
     episode = Episode(
         outcome=outcome, steps=int(env.now), hosvs=hosvs, deadlock=record,
@@ -105,17 +120,13 @@ def _untangle(env: simpy.Environment, world: World, processes: list[simpy.Proces
     what reinforcement needs (their firings and agents) and their final state, not their world.
     """
     for process in processes:
-        process._generator.close()  # its frame (and the requests it holds, which name the process) goes
-        target = process._target
-        if target is not None and target.callbacks:
-            target.callbacks = None
-        process._target = None
+        events.close_process(process)  # its frame (and the requests it holds, which name the process) goes
     for bay in world.bays:
-        bay.__dict__.clear()
+        events.clear(bay)
     for hosv in world.hosvs:
         hosv.world = hosv.env = hosv.bay_request = hosv.signal = None
     world.hosvs = []
-    env.__dict__.clear()
+    events.clear(env)
 
 
 def _deltas(config: Config, episode: Episode, hosv: Hosv) -> list[float]:
@@ -215,8 +226,12 @@ class LearningRun:
     """Iterate, reinforce, and watch for convergence; iterate over it to get each iteration's record."""
 
     def __init__(self, config: Config, rule_sets: dict[int, RuleSet] | None = None,
-                 count_events: bool = False) -> None:
+                 count_events: bool = False, form: str = "fast") -> None:
+        """``form``: which implementation of the HOSVs' process :func:`simulate` runs (same results)."""
+        if form not in reference.FORMS:
+            raise ValueError(f"form {form!r}: expected one of {', '.join(reference.FORMS)}")
         self.config = config
+        self.form = form
         self.truss = Truss(config.truss.triangles)
         self.agents = make_agents(config, rule_sets)
         self.count_events = count_events
@@ -237,7 +252,7 @@ class LearningRun:
     def step(self) -> IterationRecord:
         """Run and reinforce one iteration."""
         self.iterations += 1
-        episode = simulate(self.config, self.truss, self.agents, self.count_events)
+        episode = simulate(self.config, self.truss, self.agents, self.count_events, self.form)
         fired_columns = reinforce(self.config, episode)
         if episode.outcome is Outcome.COMPLETE:
             self.completed += 1
@@ -271,8 +286,8 @@ class LearningRun:
         )
 
 
-def learn(config: Config) -> tuple[list[IterationRecord], RunSummary]:
+def learn(config: Config, form: str = "fast") -> tuple[list[IterationRecord], RunSummary]:
     """Run a whole learning run in memory (convenient for tests and notebooks)."""
-    run = LearningRun(config)
+    run = LearningRun(config, form=form)
     records = list(run)
     return records, run.summary()

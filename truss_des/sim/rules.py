@@ -27,7 +27,11 @@ Condition = tuple[int | None, int | None, int | None, int | None]
 
 
 def state_index(previous_action: int, location: int, beams_remain: int, connected: int) -> int:
-    """Dense index of a concrete local state, used to look up the matching rules."""
+    """Dense index of a concrete local state, used to look up the matching rules.
+
+    The layout of :func:`_matching_table`; ``Hosv.sense`` computes the same index from an HOSV's state
+    inline, once per fired rule, where a second call would cost ~1 % of a run's time.
+    """
     return ((previous_action * 4 + location) * 2 + beams_remain) * 2 + connected
 
 

@@ -32,7 +32,7 @@ class World:
 
     __slots__ = ("env", "truss", "stock", "beam_claim", "beam_placed", "beam_fixed", "vertex_claim",
                  "vertex_connected", "connected_count", "bay_cells", "cell_bay", "bays", "bay_users", "hosvs",
-                 "end", "deadlock_by", "checked_at")
+                 "end", "outcome", "deadlock_by", "checked_at")
 
     def __init__(self, env: simpy.Environment, config: Config, truss: Truss) -> None:
         self.env = env
@@ -53,7 +53,8 @@ class World:
         self.bays = [simpy.Resource(env, capacity=space.bay_capacity) for _ in self.bay_cells]
         self.bay_users: list[set[int]] = [set() for _ in self.bay_cells]
         self.hosvs: list[Hosv] = []
-        self.end = env.event()
+        self.end = env.event()  # succeeds, with the outcome, when the iteration ends (finish)
+        self.outcome: Outcome | None = None  # end's value once it has succeeded: a flag the hot loop reads
         self.deadlock_by: Hosv | None = None
         self.checked_at: float = -1  # the instant of the last deadlock check (one per instant)
 
@@ -112,8 +113,8 @@ class World:
                 holder = self.beam_claim[beam]
                 if holder is not None and holder.carrying and holder.target == beam:
                     holder.routine_done()  # the beam is part of the truss now: let go
-        if self.connected_count == len(self.vertex_connected) and not self.end.triggered:
-            self.end.succeed(Outcome.COMPLETE)
+        if self.connected_count == len(self.vertex_connected):
+            self.finish(Outcome.COMPLETE)
 
     # --- moving through the bays ---------------------------------------------------------------
 
@@ -138,7 +139,7 @@ class World:
         """
         now = self.env.now
         if now == self.checked_at:
-            return self.end.triggered
+            return self.outcome is not None
         self.checked_at = now
         for hosv in self.hosvs:
             since = hosv.wait_since
@@ -153,6 +154,17 @@ class World:
 
     def declare_deadlock(self, hosv: Hosv) -> None:
         """The first wait that reaches the deadlock period ends the iteration."""
-        if not self.end.triggered:
+        if self.outcome is None:
             self.deadlock_by = hosv
-            self.end.succeed(Outcome.DEADLOCK)
+            self.finish(Outcome.DEADLOCK)
+
+    def finish(self, outcome: Outcome) -> None:
+        """End the iteration with ``outcome`` (``end`` succeeds with it), unless it has ended already.
+
+        The one way the iteration ends — completion, deadlock and the step cap all come here — so
+        :attr:`outcome` is set exactly when ``end`` is triggered, and :meth:`Hosv.life` can read that
+        as a plain attribute.
+        """
+        if self.outcome is None:
+            self.outcome = outcome
+            self.end.succeed(outcome)
