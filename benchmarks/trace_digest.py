@@ -8,9 +8,10 @@ with its strengths before and after, the deadlock snapshot with its waits, count
 summary (the final strengths included). Floats are hashed by ``repr``, which is exact.
 
 Compare the printed digest before and after a change; ``--each`` prints one digest per configuration
-to find which one moved.
+to find which one moved. ``--form reference`` runs the plain form of :mod:`truss_des.sim.reference`
+instead of the fast one: the digest must be the same.
 
-    python benchmarks/trace_digest.py [--iterations 40] [--each]
+    python benchmarks/trace_digest.py [--iterations 40] [--each] [--form fast|reference]
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import time
 
 from truss_des.config import load_config
 from truss_des.sim.learner import learn
+from truss_des.sim.reference import FORMS
 
 METHODS = ("a", "b", "c", "d", "e")
 
@@ -40,9 +42,9 @@ def configurations(iterations: int) -> list[tuple[str, list[str]]]:
     return cases
 
 
-def digest_of(sets: list[str], seed: int) -> str:
+def digest_of(sets: list[str], seed: int, form: str = "fast") -> str:
     config = load_config(sets=sets + [f"seed={seed}"])
-    records, summary = learn(config)
+    records, summary = learn(config, form=form)
     h = hashlib.sha256()
     for record in records:
         h.update(repr((record.number, record.outcome, record.steps, record.fired_columns, record.deadlock,
@@ -56,16 +58,17 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=40, help="iteration budget of each run (default 40)")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--each", action="store_true", help="print one digest per configuration")
+    parser.add_argument("--form", choices=FORMS, default="fast", help="which form of the simulation runs (default fast)")
     args = parser.parse_args()
     total = hashlib.sha256()
     started = time.perf_counter()
     cases = configurations(args.iterations)
     for label, sets in cases:
-        digest = digest_of(sets, args.seed)
+        digest = digest_of(sets, args.seed, args.form)
         total.update(digest.encode())
         if args.each:
             print(f"{label:28s} {digest[:16]}")
-    print(f"configurations: {len(cases)}  iterations each: {args.iterations}  seed: {args.seed}  "
+    print(f"configurations: {len(cases)}  iterations each: {args.iterations}  seed: {args.seed}  form: {args.form}  "
           f"({time.perf_counter() - started:.1f} s)")
     print(f"trace digest: {total.hexdigest()}")
 
