@@ -18,8 +18,7 @@ event list and callback clean-up. Scheduling pushes onto the environment's queue
 :class:`DecisionPhase` and :class:`Step` are also reusable: an HOSV waits on one of them at a time,
 so once SimPy has processed it, the HOSV's loop schedules the same object once more instead of
 making a new one (``Hosv.life``, through :func:`scheduler`; the event SimPy sees is as new: pending,
-with an empty callback list, and a fresh id). :class:`FirstOf` is reused the same way
-(:meth:`FirstOf.rearm`).
+with an empty callback list, and a fresh id). :class:`FirstOf` is reused too.
 """
 
 from __future__ import annotations
@@ -80,14 +79,20 @@ class FirstOf(simpy.events.Event):
 
     Triggered, at normal priority, by whichever of the two is processed first — as SimPy's
     Condition is, at the same moment — with the value ``None``. The later one's callback finds it
-    triggered and does nothing; so one that is reused (:meth:`rearm`) must not wait again while
-    either of its previous two events may still call it.
+    no longer ``waiting`` and does nothing; so one that is reused must not wait again while either
+    of its previous two events may still call it.
+
+    Reuse (``Hosv.life``, written out there for speed): set ``callbacks`` to a new list and
+    ``waiting`` to True, and append :meth:`_check` to the two new events' callbacks. A reused one's
+    SimPy value stays ``None`` while it waits, which nothing reads: SimPy reads an event's value
+    only when it processes it, and this one is scheduled only by :meth:`_check`.
     """
 
     def __init__(self, env: simpy.Environment, first: simpy.Event, second: simpy.Event) -> None:
         self.env = env
         self.callbacks: list = []
         self._value = PENDING
+        self.waiting = True
         first.callbacks.append(self._check)
         second.callbacks.append(self._check)
 
@@ -95,18 +100,12 @@ class FirstOf(simpy.events.Event):
     def idle(cls, env: simpy.Environment) -> FirstOf:
         """Made for reuse (as :class:`Recurring` events are) but waiting for nothing yet: it looks processed."""
         event = cls.__new__(cls)
-        event.env, event.callbacks, event._ok, event._value = env, None, True, None
+        event.env, event.callbacks, event._ok, event._value, event.waiting = env, None, True, None, False
         return event
 
-    def rearm(self, first: simpy.Event, second: simpy.Event) -> None:
-        """Wait afresh for the first of two new pending events, as ``FirstOf(env, first, second)`` would."""
-        self.callbacks, self._value = [], PENDING
-        check = self._check
-        first.callbacks.append(check)
-        second.callbacks.append(check)
-
     def _check(self, event: simpy.Event) -> None:
-        if self._value is PENDING:
+        if self.waiting:
+            self.waiting = False
             self._ok = True
             self._value = None
             env = self.env
@@ -133,6 +132,11 @@ def scheduler(env: simpy.Environment) -> tuple[list, Iterator[int]]:
     event)``), for an event that is already triggered, such as a :class:`Recurring` one made idle.
     """
     return env._queue, env._eid
+
+
+def withdraw_request(resource: simpy.Resource, request: simpy.resources.resource.Request) -> None:
+    """``request.cancel()`` for a request known to be still waiting: it leaves the resource's queue."""
+    resource.put_queue.remove(request)
 
 
 # --- freeing an ended iteration --------------------------------------------------------------------

@@ -30,7 +30,7 @@ import simpy
 
 from truss_des.sim import reference
 from truss_des.sim.agent import Agent
-from truss_des.sim.events import DecisionPhase, FirstOf, Step, scheduler
+from truss_des.sim.events import DecisionPhase, FirstOf, Step, scheduler, withdraw_request
 from truss_des.sim.world import World
 
 BUILD, CONNECT, RETURN = 1, 2, 3
@@ -283,6 +283,7 @@ class Hosv:
         # one DecisionPhase and one Step, scheduled again and again (see sim/events.py),
         phase, tick = DecisionPhase.idle(env), Step.idle(env)
         wait = FirstOf.idle(env)  # and one request | tick, for a full bay
+        check = wait._check
         # scheduled as env.schedule would, without the call: heappush(queue, (time, priority, next(ids), event))
         queue, ids = scheduler(env)
         phase_priority, tick_priority = phase.PRIORITY, tick.PRIORITY
@@ -322,18 +323,21 @@ class Hosv:
                     if bay < 0:
                         self._step_into(nxt, bay, None)
                     else:
-                        request = bays[bay].request()
-                        if not request.triggered:
+                        resource = bays[bay]
+                        request = resource.request()
+                        if request not in resource.users:  # not granted at once (request.triggered, without the call)
                             # the bay is full: _wait_for_slot(request, nxt, bay, 1), written out, with
                             # the tick as its timeout (request | timeout(1))
                             if self.blocked_since is None:
                                 self.blocked_since, self.blocked_bay = now, bay
                             tick.callbacks = []
                             heappush(queue, (now + 1, tick_priority, next(ids), tick))
-                            wait.rearm(request, tick)  # FirstOf(env, request, tick), reused
+                            wait.callbacks, wait.waiting = [], True  # FirstOf(env, request, tick), reused
+                            request.callbacks.append(check)
+                            tick.callbacks.append(check)
                             yield wait
-                            if not request.triggered:  # no slot came within the step
-                                request.cancel()
+                            if request not in resource.users:  # no slot came within the step
+                                withdraw_request(resource, request)  # request.cancel(), without its check
                                 continue
                             # a slot came within the step; if before the tick, the tick still fires at
                             # now + 1, normal priority, calling the triggered wait in vain: both are done
