@@ -18,6 +18,8 @@ from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from truss_des.vocabulary import METHODS
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised only on Python 3.10
@@ -27,8 +29,9 @@ else:  # pragma: no cover - exercised only on Python 3.10
 # part of every fingerprint, so a sweep never reuses results of an older model for a newer one.
 MODEL_REVISION = 3
 
-Method = Literal["a", "b", "c", "d", "e"]
-METHODS: tuple[str, ...] = ("a", "b", "c", "d", "e")
+# the deadlock methods, as the strings a configuration holds; the set is spelled in truss_des.vocabulary
+Method = Literal[METHODS]  # type: ignore[valid-type]
+BUILTIN_RULE_SETS = ("paper", "complete")
 
 
 class ConfigError(ValueError):
@@ -82,7 +85,9 @@ class SpaceConfig(_Section):
 class LearningConfig(_Section):
     """Reinforcement (paper section 2.2) and strength handling (SPEC open choices 6 and 7)."""
 
-    method: Method = Field("e", description="Deadlock reinforcement method of Fig. 3: a, b, c, d or e.")
+    method: Method = Field(
+        "e", description=f"Deadlock reinforcement method of Fig. 3: {', '.join(METHODS[:-1])} or {METHODS[-1]}."
+    )
     R: float = Field(1.0, gt=0, le=1e6, description="Reward size R (paper: 1). Allowed: 0 < R <= 1e6.")
     G: float = Field(0.5, gt=0, lt=1, description="Geometric ratio G (paper: 0.5). Allowed: 0 < G < 1.")
     initial_strength: float = Field(
@@ -205,16 +210,21 @@ class Config(_Section):
         digests = {}
         for spec in {self.rules.rule_set, *self.rules.per_hosv.values()}:
             path = Path(spec)
-            if spec not in ("paper", "complete") and path.is_file():
+            if spec not in BUILTIN_RULE_SETS and path.is_file():
                 digests[spec] = hashlib.sha256(path.read_bytes()).hexdigest()
         return digests
 
     def fingerprint(self) -> str:
         """A stable hash of every field, the model revision and the content of any rule file:
         equal fingerprints run identically (an edited rule file is a different run)."""
-        payload = {"model_revision": MODEL_REVISION, "config": self.to_dict(), "rule_files": self._rule_files()}
-        canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+        return fingerprint({"model_revision": MODEL_REVISION, "config": self.to_dict(), "rule_files": self._rule_files()})
+
+
+def fingerprint(data: Any) -> str:
+    """The one hash of stored identities (a run's configuration, a sweep's specification): SHA-256 of the
+    canonical JSON (sorted keys, no spaces; anything not JSON by ``str``), first 16 hex digits."""
+    canonical = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
 
 def _describe(error: dict[str, Any]) -> str:

@@ -16,10 +16,14 @@ consequence, not the cause.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from truss_des.sim.hosv import BUILD, CONNECT, RETURN
 from truss_des.sim.records import DeadlockKind, DeadlockRecord, HosvWait
+from truss_des.vocabulary import Task, WaitingFor
+
+BUILD, CONNECT, RETURN = Task.BUILD.value, Task.CONNECT.value, Task.RETURN.value
+# the stored strings of WaitingFor (a snapshot holds plain strings, never enum members)
+CONNECTION, BEAMS, PASSAGE = WaitingFor.CONNECTION.value, WaitingFor.BEAMS.value, WaitingFor.PASSAGE.value
 
 if TYPE_CHECKING:
     from truss_des.sim.hosv import Hosv
@@ -40,12 +44,17 @@ def _place(hosv: Hosv) -> str:
 
 def _task(hosv: Hosv) -> str | None:
     if hosv.task == BUILD:
-        return f"build beam {hosv.target}"
+        return f"{Task.BUILD.label} beam {hosv.target}"
     if hosv.task == CONNECT:
-        return f"connect vertex {hosv.target}"
+        return f"{Task.CONNECT.label} vertex {hosv.target}"
     if hosv.task == RETURN:
-        return "return with a beam" if hosv.carrying else "return"
+        return f"{Task.RETURN.label} with a beam" if hosv.carrying else Task.RETURN.label
     return None
+
+
+def is_connecting(wait: HosvWait) -> bool:
+    """Whether a snapshot's HOSV is at, or heading to, a connecting location (its task text says so)."""
+    return bool(wait.task) and wait.task.startswith(Task.CONNECT.label)
 
 
 def snapshot(hosv: Hosv) -> HosvWait:
@@ -55,13 +64,13 @@ def snapshot(hosv: Hosv) -> HosvWait:
     since = None
     blocked_by: list[int] = []
     if hosv.blocked_since is not None:
-        waiting_for, since = "passage", hosv.blocked_since
+        waiting_for, since = PASSAGE, hosv.blocked_since
         target = f"bay {hosv.blocked_bay}"
         blocked_by = sorted(world.bay_users[hosv.blocked_bay])
     elif hosv.wait_since is not None and hosv.task == BUILD:
         beam = world.truss.beams[hosv.target]
         vertex = beam.left
-        waiting_for, since = "connection", hosv.wait_since
+        waiting_for, since = CONNECTION, hosv.wait_since
         target = f"vertex {vertex}"
         connector = world.vertex_claim[vertex]
         if connector is not None:
@@ -69,7 +78,7 @@ def snapshot(hosv: Hosv) -> HosvWait:
         blocked_by += [c.id for b in world.missing_beams(vertex) if (c := world.beam_claim[b]) is not None]
     elif hosv.wait_since is not None:
         missing = world.missing_beams(hosv.target)
-        waiting_for, since = "beams", hosv.wait_since
+        waiting_for, since = BEAMS, hosv.wait_since
         target = "beams " + ", ".join(str(b) for b in missing) if missing else f"vertex {hosv.target}"
         blocked_by = [c.id for b in missing if (c := world.beam_claim[b]) is not None]
     holding = hosv.target if hosv.carrying and hosv.task == BUILD else None
@@ -81,38 +90,65 @@ def snapshot(hosv: Hosv) -> HosvWait:
     )
 
 
-def _ids(waits: Sequence[HosvWait]) -> str:
-    ids = [w.hosv for w in waits]
+def hosv_ids(ids: Sequence[int]) -> str:
+    """``HOSV 3``, ``HOSVs 1, 4``, or ``HOSVs 0–4`` for three or more consecutive ids (in the order given)."""
+    ids = list(ids)
     if len(ids) > 2 and ids == list(range(ids[0], ids[-1] + 1)):
         return f"HOSVs {ids[0]}–{ids[-1]}"
     return ("HOSV " if len(ids) == 1 else "HOSVs ") + ", ".join(str(i) for i in ids)
+
+
+def _ids(waits: Sequence[HosvWait]) -> str:
+    return hosv_ids([w.hosv for w in waits])
+
+
+# The evidence sentences, one template per kind. The simulation stores them as they are; the audit
+# (truss_des.audit.explain) fills in the optional parts from what else it reads.
+
+def held_beams(waits: Sequence[Any]) -> str:
+    """The beams the snapshot's HOSVs hold, ``"0, 3"`` (a beam being taken back, -1, is not one)."""
+    return ", ".join(str(w.holding) for w in waits if w.holding is not None and w.holding >= 0)
+
+
+def all_hold_reason(ids: str, beams: str, at: str = "", tail: str = "") -> str:
+    return f"{ids} each hold a beam (beams {beams}){at}; none is free to connect{tail}"
+
+
+def all_connect_reason(ids: str, vertices: str, detail: str = "", tail: str = "") -> str:
+    return f"{ids} all wait at or head to connecting locations (vertices {vertices}){detail}; none brings a beam{tail}"
+
+
+def wait_clause(wait: Any) -> str:
+    """``HOSV 2 waits for beams (beams 4, 5) since step 17``."""
+    return f"HOSV {wait.hosv} waits for {wait.waiting_for} ({wait.target}) since step {wait.since}"
+
+
+def blocked_by_bay(waits: Sequence[Any]) -> dict[str, list[Any]]:
+    """The HOSVs blocked entering a full bay (kind c's evidence), grouped by bay, in first-seen order."""
+    by_bay: dict[str, list[Any]] = {}
+    for wait in waits:
+        if wait.waiting_for == PASSAGE:
+            by_bay.setdefault(wait.target, []).append(wait)
+    return by_bay
 
 
 def classify(waits: Sequence[HosvWait]) -> tuple[DeadlockKind, str]:
     """The Fig. 7 kind of a snapshot and one sentence of evidence."""
     holders = [w for w in waits if w.holding is not None]
     if waits and len(holders) == len(waits):
-        beams = ", ".join(str(w.holding) for w in holders if w.holding >= 0)
-        return DeadlockKind.ALL_HOLD, f"{_ids(waits)} each hold a beam (beams {beams}); none is free to connect"
-    connectors = [w for w in waits if w.task and w.task.startswith("connect")]
+        return DeadlockKind.ALL_HOLD, all_hold_reason(_ids(waits), held_beams(holders))
+    connectors = [w for w in waits if is_connecting(w)]
     if waits and not holders and len(connectors) == len(waits):
-        vertices = ", ".join(w.task.split()[-1] for w in connectors)
-        return DeadlockKind.ALL_CONNECT, (
-            f"{_ids(waits)} all wait at or head to connecting locations (vertices {vertices}); none brings a beam"
-        )
-    blocked = [w for w in waits if w.waiting_for == "passage"]
-    if blocked:
-        by_bay: dict[str, list[HosvWait]] = {}
-        for wait in blocked:
-            by_bay.setdefault(wait.target, []).append(wait)
+        return DeadlockKind.ALL_CONNECT, all_connect_reason(_ids(waits), ", ".join(w.task.split()[-1] for w in connectors))
+    by_bay = blocked_by_bay(waits)
+    if by_bay:
         clauses = [
             f"{_ids(stuck)} cannot get through {bay}, full with "
             f"{_ids([w for w in waits if w.hosv in stuck[0].blocked_by])}, since step {min(w.since for w in stuck)}"
             for bay, stuck in by_bay.items()
         ]
         return DeadlockKind.BLOCKED, "; ".join(clauses)
-    waiting = [w for w in waits if w.waiting_for]
-    detail = "; ".join(f"HOSV {w.hosv} waits for {w.waiting_for} ({w.target}) since step {w.since}" for w in waiting)
+    detail = "; ".join(wait_clause(w) for w in waits if w.waiting_for)
     return DeadlockKind.OTHER, detail or "no HOSV is waiting"
 
 

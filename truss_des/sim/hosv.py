@@ -26,10 +26,17 @@ from simpy.events import NORMAL, PENDING
 from truss_des.sim.agent import Agent
 from truss_des.sim.events import DECISION_PRIORITY, DecisionPhase, FirstOf, Step
 from truss_des.sim.world import World
+from truss_des.vocabulary import Action, Location, Task
 
-BUILD, CONNECT, RETURN = 1, 2, 3
-JEM, CONSTRUCTION, CONNECTING, SPACE = 0, 1, 2, 3
-TASK_NAMES = {BUILD: "build", CONNECT: "connect", RETURN: "return"}
+# The codes of truss_des.vocabulary as plain ints, bound once: the hot loop compares and stores these,
+# never the IntEnum members (an enum attribute lookup and comparison is a Python-level call, and a
+# member in the trace would change its repr).
+STAY, BRING_BEAM, GO_CONNECT, GO_BACK = (a.value for a in (Action.STAY, Action.BRING_BEAM, Action.GO_CONNECT,
+                                                             Action.GO_BACK))
+BUILD, CONNECT, RETURN = (t.value for t in (Task.BUILD, Task.CONNECT, Task.RETURN))
+JEM, CONSTRUCTION, CONNECTING, SPACE = (loc.value for loc in (Location.JEM, Location.CONSTRUCTION,
+                                                              Location.CONNECTING, Location.SPACE))
+TASK_NAMES = {task.value: task.label for task in Task}
 FIRING_FIELDS = 6  # entries per firing in Hosv.trace
 
 
@@ -103,9 +110,9 @@ class Hosv:
     def decide(self, action: int) -> bool:
         """Carry out the decision part of ``action``; False when it cannot be done (acts as stay)."""
         world = self.world
-        if action == 0:
+        if action == STAY:
             return True
-        if action == 1:
+        if action == BRING_BEAM:
             if self.carrying and self.task == BUILD:
                 return not self.at_target
             if not self.carrying:
@@ -121,7 +128,7 @@ class Hosv:
             self._start(BUILD, beam, world.beam_cell(beam))
             world.beam_claim[beam] = self
             return True
-        if action == 2:
+        if action == GO_CONNECT:
             if self.carrying:
                 return False
             if self.task == CONNECT and not world.vertex_connected[self.target]:
@@ -133,7 +140,7 @@ class Hosv:
             self._start(CONNECT, vertex, world.vertex_cell(vertex))
             world.vertex_claim[vertex] = self
             return True
-        # action 3: go back to the JEM, taking an unconnected beam back with it
+        # GO_BACK: go back to the JEM, taking an unconnected beam back with it
         if self.position == 0:
             return False
         self._leave_task()

@@ -12,9 +12,10 @@ and nothing reads global random state.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import Counter, deque
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -27,11 +28,12 @@ from truss_des.sim.agent import Agent
 from truss_des.sim.hosv import FIRING_FIELDS, Hosv
 from truss_des.sim.learning import apply_updates, completion_deltas, deadlock_deltas
 from truss_des.sim.records import FIRED_FIELDS, IterationRecord, Outcome, RuleRecord, RunSummary
-from truss_des.sim.rules import RuleSet, load_rule_set
+from truss_des.sim.rules import FIELD_RANGES, RuleSet, load_rule_set
 from truss_des.sim.truss import Truss
 from truss_des.sim.world import World
 
-_STATES = [(p, loc, rem, con) for p in range(4) for loc in range(4) for rem in range(2) for con in range(2)]
+# each state index as its (previous action, location, remain, connected) fields, in state_index order
+_STATES = list(itertools.product(*(range(size) for size in FIELD_RANGES)))
 
 
 def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> list[Agent]:
@@ -209,6 +211,18 @@ class Convergence:
     @property
     def steps(self) -> float:
         return sum(self.recent) / len(self.recent)
+
+
+def first_convergence(outcomes: Sequence[str], steps: Sequence[int], window: int, tolerance: float
+                      ) -> tuple[int | None, float | None]:
+    """:class:`Convergence` applied to a stored sequence of outcomes and steps: the first iteration
+    (1-based) that converges, and the steps of its window (the run's ``learned_steps``); ``(None, None)``
+    if none does. The report's post-hoc criterion calls this, so both decide alike."""
+    convergence = Convergence(window, tolerance)
+    for number, (outcome, value) in enumerate(zip(outcomes, steps), start=1):
+        if convergence.add(Outcome(outcome), int(value)):
+            return number, convergence.steps
+    return None, None
 
 
 class LearningRun:

@@ -11,7 +11,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-DEADLOCK_METHODS = ("a", "b", "c", "d", "e")
+from truss_des.vocabulary import METHODS, Method
+
+DEADLOCK_METHODS = METHODS  # the names of Fig. 3's methods, as configured
 
 
 def completion_deltas(n: int, R: float) -> list[float]:
@@ -27,15 +29,15 @@ def rewarded_prefix(n: int, half: str = "floor") -> int:
 def deadlock_deltas(method: str, n: int, R: float, G: float, half: str = "floor") -> list[float]:
     """Eqs. 2-6: the delta of each of ``n`` fired rules (i = 1..n) after a deadlock."""
     orders = range(1, n + 1)
-    if method == "a":  # Eq. 2: the same penalty for all
+    if method == Method.A:  # Eq. 2: the same penalty for all
         return [-R for _ in orders]
-    if method == "b":  # Eq. 3: penalty largest for the first fired rule
+    if method == Method.B:  # Eq. 3: penalty largest for the first fired rule
         return [-R * G ** (i - 1) for i in orders]
-    if method == "c":  # Eq. 4: penalty largest for the last fired rule
+    if method == Method.C:  # Eq. 4: penalty largest for the last fired rule
         return [-R * G ** (n - i) for i in orders]
-    if method == "d":  # Eq. 5: reward early rules, penalise the last one
+    if method == Method.D:  # Eq. 5: reward early rules, penalise the last one
         return [R * (1 - 2 * G ** (n - i)) for i in orders]
-    if method == "e":  # Eq. 6: reward the first half, penalise the second half
+    if method == Method.E:  # Eq. 6: reward the first half, penalise the second half
         cut = rewarded_prefix(n, half)
         return [R * G ** (i - 1) if i <= cut else -R * G ** (n - i) for i in orders]
     raise ValueError(f"unknown deadlock method {method!r}; allowed: {', '.join(DEADLOCK_METHODS)}")

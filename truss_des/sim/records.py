@@ -5,36 +5,22 @@ iteration (and a :class:`RunSummary` at the end); a storage layer, a progress ba
 them. Everything a user may later want to query — the fired-rule trace with every strength update,
 the outcome, and the wait-for snapshot of a deadlock — is here, as plain frozen dataclasses.
 
-Codes follow the paper (section 3.4):
-
-* actions: 0 stay, 1 go to a construction location bringing a beam, 2 go to a connecting
-  location, 3 go back to the JEM;
-* locations: 0 JEM, 1 beam construction location, 2 beam connecting location, 3 space.
+Codes follow the paper (section 3.4) and are spelled once, in :mod:`truss_des.vocabulary`
+(:class:`~truss_des.vocabulary.Action`, :class:`~truss_des.vocabulary.Location`); records hold them as
+plain ints. :class:`Outcome` and :class:`DeadlockKind` live there too and are re-exported here.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import Enum
 from functools import partial
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
+from truss_des.vocabulary import DEADLOCK_KIND_COLUMNS, DEADLOCK_KINDS, DeadlockKind, Outcome
 
-class Outcome(str, Enum):
-    """How an iteration ended."""
-
-    COMPLETE = "complete"
-    DEADLOCK = "deadlock"
-    STEP_CAP = "step_cap"
-
-
-class DeadlockKind(str, Enum):
-    """The kinds of Fig. 7, plus ``other`` for anything that fits none of them."""
-
-    ALL_HOLD = "a"  # every HOSV holds a beam: nobody is free to connect
-    ALL_CONNECT = "b"  # every HOSV waits at (or heads to) a connecting location: nobody brings beams
-    BLOCKED = "c"  # an HOSV cannot reach its location past waiting HOSVs in a narrow space
-    OTHER = "other"
+__all__ = ["DeadlockKind", "DeadlockRecord", "FIRED_COLUMNS", "FIRED_FIELDS", "FiredRule", "HosvWait",
+           "IterationRecord", "LocalState", "Outcome", "RuleRecord", "RunSummary", "SUMMARY_COLUMNS",
+           "fired_rules", "summary_columns"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +73,9 @@ class FiredRule(NamedTuple):
 
 
 FIRED_FIELDS = FiredRule._fields
+# the fired_rules table's column for each field, in the same order (two names differ: ``order`` and
+# ``time`` are reserved words in SQL)
+FIRED_COLUMNS = tuple({"order": "order_i", "time": "sim_time"}.get(name, name) for name in FIRED_FIELDS)
 _new_fired_rule = partial(tuple.__new__, FiredRule)  # FiredRule(*fields) without a Python call per row
 
 
@@ -176,3 +165,23 @@ class RunSummary:
     deadlocks_by_kind: dict[str, int] = field(default_factory=dict)
     step_caps: int = 0
     rules: tuple[RuleRecord, ...] = ()
+
+
+# the summary a finished run stores in its own columns of the ``runs`` table, in this order
+SUMMARY_COLUMNS: tuple[str, ...] = ("converged", "iterations", "convergence_iteration", "learned_steps",
+                                    "best_steps", "completed_iterations", "deadlocks", *DEADLOCK_KIND_COLUMNS,
+                                    "step_caps")
+
+
+def summary_columns(summary: RunSummary) -> dict[str, Any]:
+    """A :class:`RunSummary` as the values of :data:`SUMMARY_COLUMNS` (a kind that never occurred counts 0)."""
+    kinds = summary.deadlocks_by_kind
+    values = {
+        "converged": summary.converged, "iterations": summary.iterations,
+        "convergence_iteration": summary.convergence_iteration, "learned_steps": summary.learned_steps,
+        "best_steps": summary.best_steps, "completed_iterations": summary.completed_iterations,
+        "deadlocks": sum(kinds.values()),
+    }
+    values.update((column, kinds.get(kind, 0)) for column, kind in zip(DEADLOCK_KIND_COLUMNS, DEADLOCK_KINDS))
+    values["step_caps"] = summary.step_caps
+    return values

@@ -11,17 +11,20 @@ from __future__ import annotations
 
 import functools
 import itertools
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from truss_des.config import ConfigError, read_toml
+from truss_des.config import BUILTIN_RULE_SETS, ConfigError, read_toml
+from truss_des.vocabulary import ACTION_CODES, CONDITION_FIELDS, CONDITION_RANGES
 
-FIELD_RANGES = (4, 4, 2, 2)  # previous action, location, beams remain, connected
-FIELD_NAMES = ("previous action", "location", "beams remain", "connected")
-STATE_COUNT = 4 * 4 * 2 * 2
-BUILTIN = ("paper", "complete")
+FIELD_RANGES = CONDITION_RANGES  # previous action, location, beams remain, connected
+FIELD_NAMES = tuple(name.replace("_", " ") for name in CONDITION_FIELDS)
+STATE_COUNT = math.prod(FIELD_RANGES)
+BUILTIN = BUILTIN_RULE_SETS
 
 Condition = tuple[int | None, int | None, int | None, int | None]
 
@@ -42,7 +45,15 @@ class Rule:
         return " ".join("#" if value is None else str(value) for value in self.condition)
 
     def matches(self, state: tuple[int, int, int, int]) -> bool:
-        return all(want is None or want == have for want, have in zip(self.condition, state))
+        return condition_matches(self.condition, state)
+
+
+def condition_matches(condition: Sequence[int | None], state: Sequence[int]) -> bool:
+    """Whether a concrete local state satisfies a condition: every field equal or ``#`` (None).
+
+    The one definition of matching: the simulation's table and the audit's candidate rules use it.
+    """
+    return all(want is None or want == have for want, have in zip(condition, state))
 
 
 @dataclass(frozen=True)
@@ -71,8 +82,8 @@ def _matching_table(rules: tuple[Rule, ...]) -> tuple[tuple[int, ...], ...]:
 
 def parse_condition(text: str, where: str) -> Condition:
     parts = str(text).split()
-    if len(parts) != 4:
-        raise ConfigError(f"{where}: condition {text!r} needs 4 fields ({', '.join(FIELD_NAMES)}), each a digit or #")
+    if len(parts) != len(FIELD_NAMES):
+        raise ConfigError(f"{where}: condition {text!r} needs {len(FIELD_NAMES)} fields ({', '.join(FIELD_NAMES)}), each a digit or #")
     values: list[int | None] = []
     for name, size, part in zip(FIELD_NAMES, FIELD_RANGES, parts):
         if part == "#":
@@ -98,8 +109,9 @@ def rule_set_from_mapping(data: dict[str, Any], name: str) -> RuleSet:
         if not isinstance(entry, dict) or set(entry) - {"condition", "action", "strength"}:
             raise ConfigError(f"{where}: a rule has keys condition, action and optional strength")
         action = entry.get("action")
-        if isinstance(action, bool) or not isinstance(action, int) or not 0 <= action <= 3:
-            raise ConfigError(f"{where}: action {action!r} must be 0, 1, 2 or 3")
+        if isinstance(action, bool) or not isinstance(action, int) or action not in ACTION_CODES:
+            allowed = ", ".join(map(str, ACTION_CODES[:-1])) + f" or {ACTION_CODES[-1]}"
+            raise ConfigError(f"{where}: action {action!r} must be {allowed}")
         strength = entry.get("strength")
         if strength is not None and (isinstance(strength, bool) or not isinstance(strength, (int, float))
                                      or not 0 <= strength <= 1):
@@ -114,7 +126,7 @@ def complete_rule_set() -> RuleSet:
     rules = [
         Rule(state, action)
         for state in itertools.product(*(range(size) for size in FIELD_RANGES))
-        for action in range(4)
+        for action in ACTION_CODES
     ]
     return RuleSet("complete", tuple(rules))
 

@@ -1,0 +1,118 @@
+"""The model's vocabulary, spelled once: every code and name the simulation, the store, the audit
+and the report share.
+
+The integer codes are the paper's (section 3.4) and are what the rules, the fired-rule trace and the
+database hold, so they are :class:`~enum.IntEnum`; the names stored as text (outcomes, deadlock
+kinds, methods) are ``str`` enums whose values are the stored strings. Everything else derives from
+here: the configuration's ``Literal`` types, the rule-file validation, the check constraints of
+the database, the audit's labels and the report's columns. Changing a value here changes what is
+stored, so it is a new schema and a new ``MODEL_REVISION``.
+
+This module imports nothing of the package (the configuration, the simulation and the store all
+import it). Hot simulation code does not use the enum members themselves: an ``IntEnum`` attribute
+lookup and comparison costs a Python-level call, so :mod:`truss_des.sim.hosv` binds plain ``int``
+constants from them once, at import; and no enum member is ever put into a record (a trace holds
+plain ints and strings, so its ``repr``, its rows and its digest do not depend on this module).
+"""
+
+from __future__ import annotations
+
+from enum import Enum, IntEnum
+
+
+class Action(IntEnum):
+    """What a rule tells an HOSV to do (section 3.4)."""
+
+    STAY = 0
+    BRING_BEAM = 1  # go to a beam construction location bringing a beam
+    GO_CONNECT = 2  # go to a beam connecting location
+    GO_BACK = 3  # go back to the JEM
+
+
+class Location(IntEnum):
+    """Where an HOSV's detector says it is (section 3.4)."""
+
+    JEM = 0
+    CONSTRUCTION = 1  # the beam construction location it claimed, after arriving
+    CONNECTING = 2  # the beam connecting location it claimed, after arriving
+    SPACE = 3  # anywhere else: travelling, or passing a bay
+
+
+class Task(IntEnum):
+    """What an HOSV is busy with between decisions; each is started by the action of the same code."""
+
+    BUILD = Action.BRING_BEAM.value
+    CONNECT = Action.GO_CONNECT.value
+    RETURN = Action.GO_BACK.value
+
+    @property
+    def label(self) -> str:
+        """The word the deadlock snapshot's task text starts with: ``build``, ``connect``, ``return``."""
+        return self.name.lower()
+
+
+class Outcome(str, Enum):
+    """How an iteration ended."""
+
+    COMPLETE = "complete"
+    DEADLOCK = "deadlock"
+    STEP_CAP = "step_cap"
+
+
+class DeadlockKind(str, Enum):
+    """The kinds of Fig. 7, plus ``other`` for anything that fits none of them."""
+
+    ALL_HOLD = "a"  # every HOSV holds a beam: nobody is free to connect
+    ALL_CONNECT = "b"  # every HOSV waits at (or heads to) a connecting location: nobody brings beams
+    BLOCKED = "c"  # an HOSV cannot reach its location past waiting HOSVs in a narrow space
+    OTHER = "other"
+
+
+class Method(str, Enum):
+    """The deadlock reinforcement methods of Fig. 3 (Eqs. 2-6)."""
+
+    A = "a"  # Eq. 2: the same penalty for all
+    B = "b"  # Eq. 3: penalty largest for the first fired rule
+    C = "c"  # Eq. 4: penalty largest for the last fired rule
+    D = "d"  # Eq. 5: reward early rules, penalise the last one
+    E = "e"  # Eq. 6: reward the first half, penalise the second half
+
+
+class WaitingFor(str, Enum):
+    """What an HOSV waits for at the moment a deadlock is detected (``deadlock_waits.waiting_for``)."""
+
+    CONNECTION = "connection"  # holds a placed beam and waits for it to be connected
+    BEAMS = "beams"  # at a connecting location, waits for beams to arrive
+    PASSAGE = "passage"  # blocked entering a full bay
+
+
+# --- derived forms: plain values, for code that must not carry enum members ----------------------
+
+ACTION_CODES: tuple[int, ...] = tuple(a.value for a in Action)
+LOCATION_CODES: tuple[int, ...] = tuple(loc.value for loc in Location)
+TRAVEL_ACTIONS: tuple[int, ...] = tuple(a.value for a in Action if a is not Action.STAY)
+OUTCOMES: tuple[str, ...] = tuple(o.value for o in Outcome)
+DEADLOCK_KINDS: tuple[str, ...] = tuple(k.value for k in DeadlockKind)
+METHODS: tuple[str, ...] = tuple(m.value for m in Method)
+
+ACTION_LABELS: dict[int, str] = {
+    Action.STAY: "stay", Action.BRING_BEAM: "bring a beam", Action.GO_CONNECT: "go to connect",
+    Action.GO_BACK: "back to the JEM",
+}
+LOCATION_LABELS: dict[int, str] = {
+    Location.JEM: "JEM", Location.CONSTRUCTION: "construction location", Location.CONNECTING: "connecting location",
+    Location.SPACE: "space",
+}
+KIND_TITLES: dict[str, str] = {
+    DeadlockKind.ALL_HOLD.value: "(a) every HOSV holds a beam",
+    DeadlockKind.ALL_CONNECT.value: "(b) every HOSV waits at a connecting location",
+    DeadlockKind.BLOCKED.value: "(c) blocked by waiting HOSVs in a narrow space",
+    DeadlockKind.OTHER.value: "other: none of the kinds of Fig. 7",
+}
+
+# a rule's condition (and an HOSV's local state): four fields, in this order, with this many values each
+CONDITION_FIELDS: tuple[str, ...] = ("previous_action", "location", "beams_remain", "connected")
+CONDITION_RANGES: tuple[int, ...] = (len(Action), len(Location), 2, 2)
+
+# the runs table's deadlock counters, one per kind, in kind order (also the report's columns)
+DEADLOCK_KIND_COLUMNS: tuple[str, ...] = tuple(f"deadlocks_{kind}" for kind in DEADLOCK_KINDS)
