@@ -18,6 +18,7 @@ import typer
 
 from truss_des.cli.common import DEFAULT_DB, console, err_console, fail, user_errors
 from truss_des.errors import EXIT_USAGE
+from truss_des.vocabulary import DEADLOCK_KINDS
 
 
 class Format(str, Enum):
@@ -25,11 +26,8 @@ class Format(str, Enum):
     json = "json"
 
 
-class Kind(str, Enum):
-    a = "a"
-    b = "b"
-    c = "c"
-    other = "other"
+# the --kind choices: the deadlock kinds' stored names (truss_des.vocabulary.DeadlockKind)
+Kind = Enum("Kind", {kind: kind for kind in DEADLOCK_KINDS}, type=str)
 
 
 def audit(

@@ -13,6 +13,11 @@ from rich.table import Table
 from truss_des.cli.common import DEFAULT_DB, console, user_errors
 from truss_des.config import Config, load_config
 from truss_des.runner import RunResult, execute
+from truss_des.vocabulary import METHODS
+
+# --method's help, from the vocabulary and the configuration's default
+_METHODS = ", ".join(METHODS[:-1]) + f" or {METHODS[-1]}"
+_DEFAULT_METHOD = Config.model_fields["learning"].default.method
 
 
 def field_reference(model: Any = Config, prefix: str = "") -> list[str]:
@@ -77,7 +82,7 @@ def _summary_table(result: RunResult) -> Table:
 
 
 def run(
-    method: Annotated[Optional[str], typer.Option(help="Deadlock method of Fig. 3: a, b, c, d or e. [default: e]")] = None,
+    method: Annotated[Optional[str], typer.Option(help=f"Deadlock method of Fig. 3: {_METHODS}. [default: {_DEFAULT_METHOD}]")] = None,
     hosv: Annotated[Optional[int], typer.Option(help="Number of HOSVs, 1..100 (paper: 5 to 10). [default: 5]")] = None,
     seed: Annotated[Optional[int], typer.Option(help="Random seed, 0..2^63-1. [default: 0]")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="TOML file with any configuration fields.")] = None,

@@ -48,13 +48,15 @@ from truss_des.audit.model import (
     WaitGraph,
     WaitNode,
 )
+from truss_des.sim import deadlock
 from truss_des.sim.deadlock import classify
 from truss_des.sim.records import HosvWait
-from truss_des.sim.rules import parse_condition
+from truss_des.sim.rules import condition_matches, parse_condition
+from truss_des.vocabulary import DEADLOCK_KINDS, TRAVEL_ACTIONS, DeadlockKind, Location, Outcome, WaitingFor
 
-KINDS = ("a", "b", "c", "other")
+KINDS = DEADLOCK_KINDS
 CYCLE_LIMIT = 50  # a gridlock between two full bays has many elementary cycles; list this many
-TRAVEL_ACTIONS = (1, 2, 3)
+AT_WORK = (Location.CONSTRUCTION.value, Location.CONNECTING.value)  # where an HOSV waits for its routine
 
 
 # -- the library entry points ---------------------------------------------------------------------
@@ -70,7 +72,7 @@ def audit_iteration(target: str | Path | URL, run_id: int, iteration: int) -> Au
         run = load.run_info(conn, run_id)
         row = load.iteration_row(conn, run, iteration)
         head = load.deadlock_row(conn, run_id, iteration)
-        if row.outcome != "deadlock" or head is None:
+        if row.outcome != Outcome.DEADLOCK.value or head is None:
             raise AuditError(_not_a_deadlock(conn, run, row))
         waits = load.wait_rows(conn, run_id, iteration)
         fired = load.fired_rows(conn, run_id, iteration)
@@ -160,12 +162,8 @@ def parse_blocked_by(text: str | None) -> tuple[int, ...]:
 
 
 def hosv_ids(ids: Sequence[int]) -> str:
-    ids = sorted(ids)
-    if not ids:
-        return "no HOSV"
-    if len(ids) > 2 and ids == list(range(ids[0], ids[-1] + 1)):
-        return f"HOSVs {ids[0]}–{ids[-1]}"
-    return ("HOSV " if len(ids) == 1 else "HOSVs ") + ", ".join(map(str, ids))
+    """The simulation's way of naming HOSVs (:func:`truss_des.sim.deadlock.hosv_ids`), sorted; ``no HOSV``."""
+    return deadlock.hosv_ids(sorted(ids)) if ids else "no HOSV"
 
 
 def verdict(head: Any, waits: Sequence[Any]) -> Verdict:
@@ -179,19 +177,17 @@ def reason(kind: str, waits: Sequence[Any]) -> str:
     """One sentence with the evidence, in the terms of Fig. 7."""
     everyone = [w.hosv for w in waits]
     nobody = _nobody_coming(waits)
-    if kind == "a":
-        beams = ", ".join(f"{w.holding}" for w in waits if w.holding is not None and w.holding >= 0)
-        places = sorted({w.place for w in waits if w.location == 1})
+    if kind == DeadlockKind.ALL_HOLD:
+        places = sorted({w.place for w in waits if w.location == Location.CONSTRUCTION})
         at = f" at {', '.join(places)}" if places else ""
-        return f"{hosv_ids(everyone)} each hold a beam (beams {beams}){at}; none is free to connect{nobody}"
-    if kind == "b":
+        return deadlock.all_hold_reason(hosv_ids(everyone), deadlock.held_beams(waits), at, nobody)
+    if kind == DeadlockKind.ALL_CONNECT:
         vertices = ", ".join(w.task.split()[-1] for w in waits if w.task)
-        return (f"{hosv_ids(everyone)} all wait at or head to connecting locations (vertices {vertices}) "
-                f"with no beam on board; none brings a beam{nobody}")
-    if kind == "c":
+        return deadlock.all_connect_reason(hosv_ids(everyone), vertices, " with no beam on board", nobody)
+    if kind == DeadlockKind.BLOCKED:
         return _blocked_reason(waits)
     waiting = [w for w in waits if w.waiting_for]
-    parts = [f"HOSV {w.hosv} waits for {w.waiting_for} ({w.target}) since step {w.since}"
+    parts = [deadlock.wait_clause(w)
              + (f", held by {hosv_ids(parse_blocked_by(w.blocked_by))}" if w.blocked_by else ", and nobody is coming")
              for w in waiting]
     idle = [w.hosv for w in waits if not w.waiting_for]
@@ -207,9 +203,9 @@ def _nobody_coming(waits: Sequence[Any]) -> str:
     for w in waits:
         if parse_blocked_by(w.blocked_by) or not w.target:
             continue
-        if w.waiting_for == "connection":
+        if w.waiting_for == WaitingFor.CONNECTION:
             vertices.add(int(w.target.split()[-1]))
-        elif w.waiting_for == "beams" and w.target.startswith("beams "):
+        elif w.waiting_for == WaitingFor.BEAMS and w.target.startswith("beams "):
             beams |= {int(b) for b in w.target[len("beams "):].split(",")}
     parts = []
     if vertices:
@@ -221,11 +217,8 @@ def _nobody_coming(waits: Sequence[Any]) -> str:
 
 def _blocked_reason(waits: Sequence[Any]) -> str:
     """Kind (c), one clause per full bay: who cannot get through, since when, and who fills it."""
-    blocked = [w for w in waits if w.waiting_for == "passage"]
-    stuck = {w.hosv for w in blocked}
-    bays: dict[str, list[Any]] = {}
-    for w in blocked:
-        bays.setdefault(w.target, []).append(w)
+    bays = deadlock.blocked_by_bay(waits)
+    stuck = {w.hosv for group in bays.values() for w in group}
     clauses = []
     for bay, group in bays.items():
         occupants = sorted({h for w in group for h in parse_blocked_by(w.blocked_by)})
@@ -274,7 +267,7 @@ def _motion(action: int, performed: bool, location: int, connected: int, moved: 
         return "travel"
     if performed and action in TRAVEL_ACTIONS:
         return "blocked"
-    if location in (1, 2) and not connected:
+    if location in AT_WORK and not connected:
         return "wait"
     return "stay"
 
@@ -330,7 +323,7 @@ def _rule_table(rules: Sequence[Any]) -> dict[int, list[tuple[Any, tuple]]]:
 
 
 def _matching(table: dict[int, list[tuple[Any, tuple]]], hosv: int, state: tuple[int, ...]) -> list[Any]:
-    return [r for r, cond in table.get(hosv, ()) if all(c is None or c == s for c, s in zip(cond, state))]
+    return [r for r, cond in table.get(hosv, ()) if condition_matches(cond, state)]
 
 
 def _states(fired: Sequence[Any]) -> dict[tuple[int, str], tuple[int, ...]]:

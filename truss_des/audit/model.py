@@ -7,10 +7,9 @@ and plot renderers and scripts that read ``--format json``; ``to_json`` is the o
 shape is made, and ``docs/audit.md`` documents it. Changing a key here is a breaking change: bump
 ``AUDIT_SCHEMA`` / ``LIST_SCHEMA``.
 
-Codes follow the paper (section 3.4), as in the database: actions 0 stay, 1 bring a beam to a
-construction location, 2 go to a connecting location, 3 go back to the JEM; locations 0 JEM,
-1 construction location, 2 connecting location, 3 space. A local state is written as a rule
-condition is, ``"previous-action location beams-remain connected"``, e.g. ``"1 3 1 0"``.
+Codes follow the paper (section 3.4), as in the database; they and their labels are spelled in
+:mod:`truss_des.vocabulary` (``Action``, ``Location``, ``DeadlockKind``). A local state is written as
+a rule condition is, ``"previous-action location beams-remain connected"``, e.g. ``"1 3 1 0"``.
 """
 
 from __future__ import annotations
@@ -18,17 +17,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from truss_des.vocabulary import ACTION_LABELS, LOCATION_LABELS
+from truss_des.vocabulary import KIND_TITLES as KIND_TITLES  # re-exported: kind -> title
+
 AUDIT_SCHEMA = "truss-des/audit/1"
 LIST_SCHEMA = "truss-des/audit-list/1"
 
-ACTIONS = {0: "stay", 1: "bring a beam", 2: "go to connect", 3: "back to the JEM"}
-LOCATIONS = {0: "JEM", 1: "construction location", 2: "connecting location", 3: "space"}
-KIND_TITLES = {
-    "a": "(a) every HOSV holds a beam",
-    "b": "(b) every HOSV waits at a connecting location",
-    "c": "(c) blocked by waiting HOSVs in a narrow space",
-    "other": "other: none of the kinds of Fig. 7",
-}
+ACTIONS = ACTION_LABELS  # action code -> label
+LOCATIONS = LOCATION_LABELS  # location code -> label
 
 
 class AuditError(Exception):

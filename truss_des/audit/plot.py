@@ -15,8 +15,10 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from truss_des.audit.model import ACTIONS, Audit
+from truss_des.vocabulary import Action
 
-ACTION_COLOURS = {0: "#9e9e9e", 1: "#1f77b4", 2: "#2ca02c", 3: "#ff7f0e"}
+ACTION_COLOURS = {Action.STAY: "#9e9e9e", Action.BRING_BEAM: "#1f77b4", Action.GO_CONNECT: "#2ca02c",
+                  Action.GO_BACK: "#ff7f0e"}
 HATCH = {"wait": "//", "blocked": "xx"}
 LANE = 0.6
 

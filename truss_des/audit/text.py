@@ -18,6 +18,7 @@ from rich.text import Text
 
 from truss_des.audit.explain import hosv_ids
 from truss_des.audit.model import ACTIONS, KIND_TITLES, LOCATIONS, Audit, DeadlockList, Firing
+from truss_des.vocabulary import DEADLOCK_KINDS
 
 SHOWN_CYCLES = 5
 WHERE = {"travel": "moving", "blocked": "blocked", "wait": "waiting", "stay": "staying"}
@@ -162,7 +163,7 @@ def render_list(listing: DeadlockList) -> RenderableType:
     kinds = Table(title="deadlocks by kind (whole run)", title_justify="left", title_style="bold")
     for name in ("kind", "count", "share"):
         kinds.add_column(name, justify="left" if name == "kind" else "right")
-    for kind in ("a", "b", "c", "other"):
+    for kind in DEADLOCK_KINDS:
         count = listing.distribution.get(kind, 0)
         kinds.add_row(KIND_TITLES[kind], str(count), f"{count / total:.0%}" if total else "—")
     shown = f" of kind {listing.kind_filter}" if listing.kind_filter else ""

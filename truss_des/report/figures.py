@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from truss_des.config import METHODS
+from truss_des.vocabulary import METHODS, Outcome
 
 COLORS = {"a": "#8172b3", "b": "#937860", "c": "#4c72b0", "d": "#dd8452", "e": "#55a868"}
 CROSS_COLOR = "#c0392b"
@@ -124,8 +124,8 @@ def curves(runs: pd.DataFrame, iterations: pd.DataFrame, window: int = 25) -> pd
     Runs stop when they converge, so late iterations would average ever fewer runs: a curve is cut
     at the first iteration at which fewer than half of its runs are still learning."""
     keyed = iterations.merge(runs[["id", "method", "hosv"]], left_on="run_id", right_on="id", how="inner")
-    keyed = keyed.assign(deadlock=(keyed["outcome"] == "deadlock").astype(float),
-                         done_steps=keyed["steps"].where(keyed["outcome"] == "complete"))
+    keyed = keyed.assign(deadlock=(keyed["outcome"] == Outcome.DEADLOCK.value).astype(float),
+                         done_steps=keyed["steps"].where(keyed["outcome"] == Outcome.COMPLETE.value))
     grouped = keyed.groupby(["method", "hosv", "number"], sort=True).agg(
         steps=("done_steps", "mean"), deadlock_rate=("deadlock", "mean"), runs=("run_id", "nunique"))
     grouped = grouped.reset_index()

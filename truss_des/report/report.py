@@ -26,6 +26,7 @@ from typing import Any
 import pandas as pd
 from sqlalchemy import URL
 
+from truss_des.config import ConvergenceConfig
 from truss_des.report import claims as claim_checks
 from truss_des.report import figures
 from truss_des.report.summary import (
@@ -73,8 +74,10 @@ def select(url: str | Path | URL, sweep_id: int | None = None, where: Mapping[st
     """The runs a report is about; with ``window``/``tolerance``, convergence re-decided post hoc."""
     selection = load_selection(url, sweep_id=sweep_id, where=where)
     if window is not None or tolerance is not None:
-        window = int(selection.base.get("convergence.window", 5)) if window is None else window
-        tolerance = float(selection.base.get("convergence.tolerance", 0.0)) if tolerance is None else tolerance
+        defaults = ConvergenceConfig.model_fields  # a run stored without the field ran with its default
+        window = int(selection.base.get("convergence.window", defaults["window"].default)) if window is None else window
+        tolerance = (float(selection.base.get("convergence.tolerance", defaults["tolerance"].default))
+                     if tolerance is None else tolerance)
         selection = post_hoc_convergence(selection, window, tolerance)
     return selection
 

@@ -30,7 +30,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from truss_des.config import build_config
+from truss_des.config import Config, ConvergenceConfig, build_config
 from truss_des.errors import EXIT_DATABASE, EXIT_USAGE, StoreError
 from truss_des.report import claims as claim_checks
 from truss_des.report import figures
@@ -44,11 +44,19 @@ from truss_des.report.summary import (
     summary_markdown,
 )
 from truss_des.sim.learner import LearningRun
+from truss_des.vocabulary import METHODS
 from truss_des.sweep.seeds import replicate_seed
 
 SUBSET_HOSV = (5, 7, 10)
 SUBSET_REPLICATES = 3
 TOLERANT = (10, 0.2)
+
+# the defaults the descriptions below compare with, read from the configuration models, not copied
+_DEFAULT = Config()
+_WINDOW = ConvergenceConfig.model_fields["window"].default
+_TOLERANCE = ConvergenceConfig.model_fields["tolerance"].default
+_DEFAULT_CRITERION = (f"{_WINDOW} identical" if not _TOLERANCE
+                      else f"{_WINDOW} within {100 * _TOLERANCE:g} %")
 
 
 @dataclass(frozen=True)
@@ -66,22 +74,22 @@ class Alternative:
 ALTERNATIVES: tuple[Alternative, ...] = (
     Alternative("default", "every open choice at its default (reduced grid)", "paper.db", subset=True),
     Alternative("default_full", "every open choice at its default (full paper preset, 150 runs)", "paper.db"),
-    Alternative("deadlock_period_20", "iteration.deadlock_period = 20 (default: 36)", "deadlock_period_20.db"),
-    Alternative("deadlock_period_60", "iteration.deadlock_period = 60 (default: 36)", "deadlock_period_60.db"),
-    Alternative("bay_capacity_4", "space.bay_capacity = 4 (default: 3)", "bay_capacity_4.db"),
-    Alternative("firing_decision_point", "rules.firing = decision_point (default: every_step)",
+    Alternative("deadlock_period_20", f"iteration.deadlock_period = 20 (default: {_DEFAULT.deadlock_period})", "deadlock_period_20.db"),
+    Alternative("deadlock_period_60", f"iteration.deadlock_period = 60 (default: {_DEFAULT.deadlock_period})", "deadlock_period_60.db"),
+    Alternative("bay_capacity_4", f"space.bay_capacity = 4 (default: {_DEFAULT.space.bay_capacity})", "bay_capacity_4.db"),
+    Alternative("firing_decision_point", f"rules.firing = decision_point (default: {_DEFAULT.rules.firing})",
                 "firing_decision_point.db"),
     Alternative("firing_decision_point_full", "rules.firing = decision_point (full paper grid, 150 runs)",
                 "firing_decision_point_full.db"),
-    Alternative("sequence_choices", "learning.sequence = choices (default: all)", "sequence_choices.db"),
+    Alternative("sequence_choices", f"learning.sequence = choices (default: {_DEFAULT.learning.sequence})", "sequence_choices.db"),
     Alternative("sequence_choices_full", "learning.sequence = choices (full paper grid, 150 runs)",
                 "sequence_choices_full.db"),
-    Alternative("convergence_tolerant", "convergence: 10 completed iterations within 20 % (default: 5 identical; "
+    Alternative("convergence_tolerant", f"convergence: 10 completed iterations within 20 % (default: {_DEFAULT_CRITERION}; "
                 "post hoc, reduced grid)", "paper.db", subset=True, window=TOLERANT[0], tolerance=TOLERANT[1]),
     Alternative("convergence_tolerant_full", "convergence: 10 completed iterations within 20 % (post hoc, full "
                 "paper preset)", "paper.db", window=TOLERANT[0], tolerance=TOLERANT[1]),
-    Alternative("G_0.25", "learning.G = 0.25 (default: 0.5)", "G_0.25.db"),
-    Alternative("G_0.75", "learning.G = 0.75 (default: 0.5)", "G_0.75.db"),
+    Alternative("G_0.25", f"learning.G = 0.25 (default: {_DEFAULT.learning.G})", "G_0.25.db"),
+    Alternative("G_0.75", f"learning.G = 0.75 (default: {_DEFAULT.learning.G})", "G_0.75.db"),
     # two changes at once: the alternatives under which (c)-(e) converge at all, with the tolerant criterion
     Alternative("firing_decision_point_full+tolerant", "rules.firing = decision_point and the tolerant criterion "
                 "(post hoc, full paper grid)", "firing_decision_point_full.db", window=TOLERANT[0],
@@ -207,7 +215,7 @@ def _markdown(frame: pd.DataFrame, notes: list[str]) -> str:
     lines += ["", "Converged runs per method (all team sizes of the row):", "",
               "| alternative | (a) | (b) | (c) | (d) | (e) |", "|---|---|---|---|---|---|"]
     for r in frame.itertuples(index=False):
-        lines.append(f"| {r.alternative} | " + " | ".join(getattr(r, f"converged_{m}") for m in "abcde") + " |")
+        lines.append(f"| {r.alternative} | " + " | ".join(getattr(r, f"converged_{m}") for m in METHODS) + " |")
     lines += ["", "## Notes", ""] + [f"- {note}" for note in notes] + [""]
     lines += ["Each alternative's summary table and claim-by-claim cells are in its own directory "
               "(`NAME/summary.md`, `NAME/claims.md`).", ""]
@@ -234,7 +242,7 @@ def run(dbs: Path, out: Path, alternatives: Sequence[Alternative] = ALTERNATIVES
         for result in results:
             row[f"claim{result.number}"] = result.verdict
             row[f"claim{result.number}_cells"] = f"{result.holding}/{len(result.cells)}"
-        for method in "abcde":
+        for method in METHODS:
             part = table[table["method"] == method]
             row[f"converged_{method}"] = f"{int(part['converged'].sum())}/{int(part['runs'].sum())}"
         rows.append(row)

@@ -5,7 +5,8 @@ missing file is an error, nothing is created). :func:`load_selection` picks the 
 optionally narrowed by configuration fields — and refuses a selection that mixes configurations
 (two values of ``learning.G`` in one bar would average different experiments). :func:`summarize`
 turns the runs into the summary table; :func:`post_hoc_convergence` re-decides convergence under
-another criterion from the stored ``iterations`` table, without rerunning anything.
+another criterion from the stored ``iterations`` table, without rerunning anything, with the
+simulation's own rule (:func:`truss_des.sim.learner.first_convergence`).
 
 The numbers, per method x HOSVs, over the runs that finished (status ``complete``):
 
@@ -34,15 +35,20 @@ import numpy as np
 import pandas as pd
 from sqlalchemy import URL
 
-from truss_des.config import METHODS
 from truss_des.db import loaders
+from truss_des.sim.learner import first_convergence
+from truss_des.vocabulary import DEADLOCK_KIND_COLUMNS, METHODS
 
+__all__ = ["KIND_COLUMNS", "SUMMARY_COLUMNS", "ReportError", "Selection", "first_convergence", "flatten",
+           "load_selection", "post_hoc_convergence", "summarize", "summary_markdown"]
+
+# how the iterations that did not complete ended: the runs table's counters (truss_des.sim.records)
+KIND_COLUMNS = (*DEADLOCK_KIND_COLUMNS, "step_caps")
 SUMMARY_COLUMNS = (
     "method", "hosv", "runs", "converged", "steps_mean", "steps_std", "iterations_mean", "iterations_std",
     "iterations_bound", "budget", "best_steps_mean", "iterations_total", "completed_iterations",
-    "completion_rate", "deadlocks_a", "deadlocks_b", "deadlocks_c", "deadlocks_other", "step_caps",
+    "completion_rate", *KIND_COLUMNS,
 )
-KIND_COLUMNS = ("deadlocks_a", "deadlocks_b", "deadlocks_c", "deadlocks_other", "step_caps")
 # fields that vary inside one Fig. 9 (the bars and the replicates); everything else must agree
 _PER_BAR = ("seed", "hosv", "learning.method")
 
@@ -166,24 +172,6 @@ def _where_text(where: Mapping[str, Any]) -> str:
 
 
 # -- convergence after the fact -------------------------------------------------------------------
-
-def first_convergence(outcomes: list[str], steps: list[int], window: int, tolerance: float
-                      ) -> tuple[int | None, float | None]:
-    """The first iteration (1-based) closing ``window`` consecutive completed iterations within
-    ``tolerance`` (relative spread), and the window's mean steps — the rule of
-    :class:`truss_des.sim.learner.Convergence`, applied to a stored sequence."""
-    recent: list[int] = []
-    for number, (outcome, value) in enumerate(zip(outcomes, steps), start=1):
-        if outcome != "complete":
-            recent.clear()
-            continue
-        recent.append(int(value))
-        if len(recent) > window:
-            recent.pop(0)
-        if len(recent) == window and max(recent) - min(recent) <= tolerance * min(recent):
-            return number, sum(recent) / window
-    return None, None
-
 
 def post_hoc_convergence(selection: Selection, window: int, tolerance: float) -> Selection:
     """The selection with convergence re-decided from the stored iterations under another criterion.
