@@ -42,6 +42,7 @@ import simpy
 from truss_des.config import Config, build_config
 from truss_des.sim import learner
 from truss_des.sim.learner import CountingEnvironment, LearningRun
+from truss_des.vocabulary import METHODS
 
 TARGET_RATIO = 2.0
 
@@ -215,7 +216,7 @@ def counted_side(side: str, events: int, args: argparse.Namespace) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--iterations", type=int, default=300, help="iterations per run (default 300)")
-    parser.add_argument("--method", default="e", choices="abcde", help="deadlock method (default e)")
+    parser.add_argument("--method", default="e", choices=METHODS, help="deadlock method (default e)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--hosv", type=int, nargs="+", default=[5, 10], help="team sizes (default 5 10)")
     parser.add_argument("--repeat", type=int, default=7,

@@ -1,5 +1,6 @@
 """The typed records are the interface between the simulation and storage."""
 
+from truss_des.db import models
 from truss_des.db.writer import FIRED_COLUMNS
 from truss_des.sim.records import FiredRule, LocalState
 
@@ -9,7 +10,9 @@ RENAMED = {"order": "order_i", "time": "sim_time"}
 
 def test_a_fired_rule_is_a_row_of_fired_rules_in_column_order():
     """The writer stores (run, iteration) + the record as is, so the field order must be the table's."""
-    assert tuple(RENAMED.get(name, name) for name in FiredRule._fields) == FIRED_COLUMNS[2:]
+    table = tuple(models.FiredRule.__table__.columns.keys())
+    assert FIRED_COLUMNS == table
+    assert tuple(RENAMED.get(name, name) for name in FiredRule._fields) == table[2:]
 
 
 def test_a_fired_rule_exposes_its_matched_state():

@@ -38,6 +38,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
+from truss_des import vocabulary
+
 NAMING_CONVENTION = {
     "ix": "ix_%(table_name)s_%(column_0_N_name)s",
     "uq": "uq_%(table_name)s_%(column_0_N_name)s",
@@ -47,8 +49,8 @@ NAMING_CONVENTION = {
 }
 
 RUN_STATUSES = ("running", "complete", "interrupted", "failed")
-OUTCOMES = ("complete", "deadlock", "step_cap")
-DEADLOCK_KINDS = ("a", "b", "c", "other")
+OUTCOMES = vocabulary.OUTCOMES  # the check constraints allow exactly the vocabulary's names
+DEADLOCK_KINDS = vocabulary.DEADLOCK_KINDS
 
 
 def _one_of(column: str, values: tuple[str, ...], nullable: bool = False) -> str:

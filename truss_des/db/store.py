@@ -21,8 +21,6 @@ above hold unchanged: batches are whole iterations, each one transaction, and a 
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import json
 import subprocess
 from collections.abc import Iterable, Iterator
 from datetime import datetime, timezone
@@ -34,7 +32,7 @@ from typing import Any
 from sqlalchemy import URL, Connection, Engine, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
-from truss_des.config import Config
+from truss_des.config import Config, fingerprint
 from truss_des.db import migrate
 from truss_des.db.background import BackgroundWriter
 from truss_des.db.engine import (
@@ -60,11 +58,7 @@ from truss_des.db.models import (
 )
 from truss_des.db.writer import TraceWriter
 from truss_des.errors import StoreError
-from truss_des.sim.records import IterationRecord, RunSummary
-
-SUMMARY_COLUMNS = ("converged", "iterations", "convergence_iteration", "learned_steps", "best_steps",
-                   "completed_iterations", "deadlocks", "deadlocks_a", "deadlocks_b", "deadlocks_c",
-                   "deadlocks_other", "step_caps")
+from truss_des.sim.records import SUMMARY_COLUMNS, IterationRecord, RunSummary, summary_columns
 
 
 def _now() -> datetime:
@@ -93,11 +87,6 @@ def git_commit() -> str | None:
     return commit if done.returncode == 0 and len(commit) >= 7 else None
 
 
-def fingerprint(data: Any) -> str:
-    canonical = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(canonical.encode()).hexdigest()[:16]
-
-
 def run_columns(config: Config) -> dict[str, Any]:
     """The parameters stored as their own columns (all of them are also in ``runs.config``)."""
     return {
@@ -113,18 +102,6 @@ def effective_deadlock_period(config: Config) -> int:
     """The period the run used: the configured one, or the default the configuration derives."""
     derived = getattr(config, "deadlock_period", None)
     return derived if derived is not None else config.iteration.deadlock_period
-
-
-def summary_columns(summary: RunSummary) -> dict[str, Any]:
-    kinds = summary.deadlocks_by_kind
-    return {
-        "converged": summary.converged, "iterations": summary.iterations,
-        "convergence_iteration": summary.convergence_iteration, "learned_steps": summary.learned_steps,
-        "best_steps": summary.best_steps, "completed_iterations": summary.completed_iterations,
-        "deadlocks": sum(kinds.values()), "deadlocks_a": kinds.get("a", 0), "deadlocks_b": kinds.get("b", 0),
-        "deadlocks_c": kinds.get("c", 0), "deadlocks_other": kinds.get("other", 0),
-        "step_caps": summary.step_caps,
-    }
 
 
 class RunStore:

@@ -22,11 +22,10 @@ from typing import Any
 from sqlalchemy import Connection, insert
 
 from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration
+from truss_des.sim import records
 from truss_des.sim.records import IterationRecord
 
-FIRED_COLUMNS = ("run_id", "iteration", "hosv", "order_i", "sim_time", "previous_action", "location",
-                 "beams_remain", "connected", "rule_id", "action", "performed", "position",
-                 "strength_before", "delta", "strength_after")
+FIRED_COLUMNS = ("run_id", "iteration", *records.FIRED_COLUMNS)  # the key, then the trace's columns in FiredRule order
 ITERATION_COLUMNS = ("run_id", "number", "outcome", "steps", "fired_count", "deadlock_kind", "beams_placed",
                      "vertices_connected", "simpy_events")
 DEADLOCK_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason")
