@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
@@ -13,6 +12,7 @@ from rich.table import Table
 from truss_des.cli.common import DEFAULT_DB, console, user_errors
 from truss_des.config import Config, load_config
 from truss_des.runner import RunResult, execute
+from truss_des.stopping import Stopper
 
 
 def field_reference(model: Any = Config, prefix: str = "") -> list[str]:
@@ -35,27 +35,6 @@ EPILOG = (
     "Every configuration field (set with --set FIELD=VALUE or in the --config TOML file):\n\n"
     + "\n\n".join("  " + line for line in field_reference())
 )
-
-
-class _StopSignals:
-    """SIGINT and SIGTERM as a KeyboardInterrupt where they land, remembered so that one swallowed there
-    (SimPy catches it inside a process: see :mod:`truss_des.runner`) still stops the run at the next
-    iteration (``execute(..., stop_requested=...)``)."""
-
-    def __init__(self) -> None:
-        self.received = False
-
-    def __call__(self, signum, frame) -> None:  # noqa: ARG002 - signal handler signature
-        self.received = True
-        raise KeyboardInterrupt
-
-    def install(self) -> _StopSignals:
-        signal.signal(signal.SIGTERM, self)
-        # started with SIGINT ignored (a shell's background job without job control, nohup-like
-        # wrappers): whoever started us asked for that, and Python keeps it so too; SIGTERM still stops
-        if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
-            signal.signal(signal.SIGINT, self)
-        return self
 
 
 def _summary_table(result: RunResult) -> Table:
@@ -87,9 +66,8 @@ def run(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the summary.")] = False,
 ) -> None:
     """Run one learning run: iterate from the JEM until the steps converge or the budget runs out."""
-    with user_errors():
+    with user_errors(), Stopper() as stops:  # SIGINT/SIGTERM: exit 130, the run marked 'interrupted'
         cfg = load_config(config, {"learning.method": method, "hosv": hosv, "seed": seed}, set_)
-        stops = _StopSignals().install()
         if store:
             from truss_des.db.store import open_store
 
@@ -104,7 +82,7 @@ def run(
 run.__doc__ += "\n\n" + EPILOG  # typer shows the docstring as help; the epilog lists every field
 
 
-def _learn(cfg: Config, sink, quiet: bool, stops: _StopSignals) -> RunResult:
+def _learn(cfg: Config, sink, quiet: bool, stops: Stopper) -> RunResult:
     budget = cfg.convergence.max_iterations
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[latest]}"), TimeElapsedColumn()]
@@ -115,4 +93,4 @@ def _learn(cfg: Config, sink, quiet: bool, stops: _StopSignals) -> RunResult:
             latest = f"#{record.number} {record.outcome.value} in {record.steps} steps"
             progress.update(task, completed=record.number, latest=latest)
 
-        return execute(cfg, sink, update, stop_requested=lambda: stops.received)
+        return execute(cfg, sink, update, stop=stops)

@@ -7,7 +7,6 @@ every decision lives in :mod:`truss_des.sweep`.
 
 from __future__ import annotations
 
-import signal
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
@@ -19,6 +18,7 @@ from rich.table import Table
 from truss_des.cli.common import DEFAULT_DB, console, err_console, user_errors
 from truss_des.config import ConfigError
 from truss_des.errors import EXIT_RUNTIME
+from truss_des.stopping import Stopper
 from truss_des.sweep import grid as grids
 from truss_des.sweep.executors import EXECUTORS, check_workers
 from truss_des.sweep.sweep import Plan, SweepReport, collect, preview, run_sweep, summary_rows
@@ -33,13 +33,6 @@ EPILOG = (
     "--db postgresql://user@host/db\n\n"
     "Run the same command again after an interruption: complete runs are reused, the rest computed."
 )
-
-
-def _sigterm_as_interrupt() -> None:
-    def handler(signum, frame):  # noqa: ARG001 - signal handler signature
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
 
 
 def build_cli_spec(config: Path | None, preset: str | None, methods: str | None, hosv: str | None,
@@ -85,7 +78,7 @@ def sweep(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the final report.")] = False,
 ) -> None:
     """Run a grid of learning runs (methods x team sizes x seeds x any field), resumably and in parallel."""
-    with user_errors():
+    with user_errors(), Stopper():  # SIGINT/SIGTERM: exit 130, runs in progress stored 'interrupted'
         spec = build_cli_spec(config, preset, methods, hosv, grid, set_, seeds, root_seed, name)
         if workers is not None:
             check_workers(workers)
@@ -94,7 +87,6 @@ def sweep(
         if dry_run:
             _print_plan(preview(spec, db))
             return
-        _sigterm_as_interrupt()
         report = _execute(spec, db, executor, workers, scheduler, quiet)
         _print_report(report, collect(db, report.plan))
     if report.failed:

@@ -206,10 +206,11 @@ def test_a_stop_signal_swallowed_by_a_weakref_callback_prints_nothing_but_real_e
     (it raises again at the next iteration), while any other error in such a callback is still reported."""
     import weakref
 
-    from truss_des.sweep import worker
+    from truss_des.stopping import WorkerStopper
 
-    monkeypatch.setitem(worker._state, "stop", True)
-    monkeypatch.setattr(sys, "unraisablehook", worker._quiet_about_our_interrupt)
+    stopper = WorkerStopper()  # a worker's, after its SIGTERM (not installed: this is pytest's process)
+    stopper.request(signal.SIGTERM)
+    monkeypatch.setattr(sys, "unraisablehook", stopper.unraisablehook)
 
     class Thing:
         pass

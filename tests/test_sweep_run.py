@@ -95,9 +95,9 @@ def test_a_failing_run_is_recorded_as_failed_and_the_others_complete(tmp_path, m
         if record.number == 2:
             raise RuntimeError("a model bug")
 
-    def flaky(config, sink=None, on_iteration=None, *, sweep_id=None, run_key=None):
+    def flaky(config, sink=None, on_iteration=None, *, sweep_id=None, run_key=None, stop=None):
         hook = bug if run_key == doomed else on_iteration
-        return real(config, sink, hook, sweep_id=sweep_id, run_key=run_key)
+        return real(config, sink, hook, sweep_id=sweep_id, run_key=run_key, stop=stop)
 
     monkeypatch.setattr(worker, "execute", flaky)
     report = run_sweep(spec, db, executor="local")

@@ -9,9 +9,9 @@ Python itself swallows a KeyboardInterrupt in a few places, and the simulation i
 exception raised inside a process into a failed process event, and when the iteration's end event is
 already scheduled ahead of it, ``env.run(until=end)`` returns at the end and the failure is never
 raised (a finaliser, too, prints "Exception ignored" and carries on). A caller that turns signals into
-KeyboardInterrupt passes ``stop_requested``, and :func:`execute` raises one itself at the next
-iteration when a signal came and its KeyboardInterrupt did not arrive: the iteration it landed in, cut
-where SimPy caught it, is not stored.
+KeyboardInterrupt passes its :class:`~truss_des.stopping.Stopper` as ``stop``, and :func:`execute`
+raises one itself at the next iteration when a signal came and its KeyboardInterrupt did not arrive:
+the iteration it landed in, cut where SimPy caught it, is not stored.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from typing import Protocol
 from truss_des.config import Config
 from truss_des.sim.learner import LearningRun
 from truss_des.sim.records import IterationRecord, RunSummary
+from truss_des.stopping import Stopper
 
 
 class RunSink(Protocol):
@@ -53,12 +54,12 @@ def execute(
     *,
     sweep_id: int | None = None,
     run_key: str | None = None,
-    stop_requested: Callable[[], bool] | None = None,
+    stop: Stopper | None = None,
 ) -> RunResult:
     """Learn until convergence or budget, storing every iteration in ``sink`` when one is given.
 
-    ``stop_requested()`` true (a stop signal came) interrupts the run before the next iteration is
-    stored, as the signal's own KeyboardInterrupt would have if it had not been swallowed."""
+    ``stop.requested`` (a stop signal came) interrupts the run before the next iteration is stored, as
+    the signal's own KeyboardInterrupt would have if it had not been swallowed."""
     started = time.perf_counter()
     run = LearningRun(config)
     run_id = sink.begin_run(config, sweep_id=sweep_id, run_key=run_key) if sink is not None else None
@@ -66,16 +67,16 @@ def execute(
     stored = 0  # iterations handed to the sink: an unfinished run's summary counts only those
     try:
         for record in run:
-            if stop_requested is not None and stop_requested():
-                raise KeyboardInterrupt  # its own was swallowed (in SimPy, say): this iteration may be cut
+            if stop is not None:
+                stop.raise_if_requested()  # its own was swallowed (in SimPy, say): this iteration may be cut
             fired += record.fired_count
             if sink is not None:
                 sink.add_iteration(run_id, record)
             stored = record.number
             if on_iteration is not None:
                 on_iteration(record, run)
-        if stop_requested is not None and stop_requested():
-            raise KeyboardInterrupt  # it came, and was swallowed, while the last iteration was stored
+        if stop is not None:
+            stop.raise_if_requested()  # it came, and was swallowed, while the last iteration was stored
     except KeyboardInterrupt:
         if sink is not None:
             sink.finish_run(run_id, _partial(run, stored), "interrupted", time.perf_counter() - started)

@@ -22,13 +22,10 @@ swallowed.
 from __future__ import annotations
 
 import atexit
-import logging
-import multiprocessing
+import contextlib
 import os
 import shutil
-import signal
 import socket
-import sys
 import tempfile
 import time
 import traceback
@@ -39,6 +36,7 @@ from truss_des.config import Config
 from truss_des.errors import EXIT_INTERRUPTED
 from truss_des.runner import execute
 from truss_des.sim.records import IterationRecord, RunSummary
+from truss_des.stopping import WorkerStopper, installed
 
 TRANSPORTS = ("direct", "file", "bytes", "records")
 
@@ -89,80 +87,21 @@ class _Collector:
         pass
 
 
-_state = {"in_task": False, "template": None, "stop": False}
-
-
-def _on_sigterm(signum, frame):  # noqa: ARG001 - signal handler signature
-    """Inside a run: unwind through ``execute`` so the run is marked interrupted; otherwise just go.
-
-    Only the first SIGTERM unwinds: the pool terminates the remaining workers once one has exited, and a
-    second KeyboardInterrupt would cut short the first one's cleanup (marking the run, closing its file).
-    """
-    parent = multiprocessing.parent_process()
-    if parent is not None and os.getppid() != parent.pid:
-        # the sweep process is gone (this is PR_SET_PDEATHSIG's signal): nobody will collect this run,
-        # the next sweep redoes it, so leave at once instead of unwinding through a pool that is dead
-        os._exit(EXIT_INTERRUPTED)
-    if _state["in_task"]:
-        if _state["stop"]:
-            return
-        _state["stop"] = True
-        raise KeyboardInterrupt
-    os._exit(EXIT_INTERRUPTED)
-
-
-def _stop_requested(record, run) -> None:  # noqa: ARG001 - execute's on_iteration signature
-    """Raise again at the next iteration if SIGTERM's KeyboardInterrupt landed where Python swallows it
-    (a finaliser closing a connection prints "Exception ignored" and carries on)."""
-    if _state["stop"]:
-        raise KeyboardInterrupt
-
-
-def _not_our_interrupt(record: logging.LogRecord) -> bool:
-    """SQLAlchemy logs an exception raised while it closes a connection, traceback and all, and then
-    re-raises it; SIGTERM's KeyboardInterrupt lands there often (each SQLite transaction closes its
-    connection) and is handled like anywhere else, so it is not logged as an error."""
-    return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
-
-
-def _quiet_about_our_interrupt(unraisable) -> None:
-    """``sys.unraisablehook``: a KeyboardInterrupt that SIGTERM raised inside a finaliser or a weakref
-    callback (SQLAlchemy's registry has some) is swallowed by Python, which would print it as
-    "Exception ignored ... Traceback". It is our own stop signal, raised again at the next iteration
-    (:func:`_stop_requested`), so say nothing; anything else goes to the default hook."""
-    if isinstance(unraisable.exc_value, KeyboardInterrupt) and _state["stop"]:
-        return
-    sys.__unraisablehook__(unraisable)
+_template_path: Path | None = None  # this process's empty database at the current schema (_template)
 
 
 def init_worker() -> None:
-    """Process-pool initializer: the sweep process alone decides when to stop.
+    """Process-pool initializer: the sweep process alone decides when to stop (:class:`WorkerStopper`:
+    Ctrl-C ignored, SIGTERM unwinds the run in progress once, and the worker dies with its sweep).
 
-    Ctrl-C reaches the whole process group; workers ignore it and wait for the sweep process to
-    send SIGTERM, so a run is either finished or marked interrupted, never abandoned half-way by a
-    race. A SIGTERM to the whole process group reaches them directly and ends the same way. On Linux
-    a worker also gets SIGTERM when the sweep process dies (even by ``kill -9``), so no orphan keeps
-    computing a run nobody will collect.
+    SQLAlchemy logs an exception raised while it closes a connection, traceback and all, and then
+    re-raises it; SIGTERM's KeyboardInterrupt lands there often (each SQLite transaction closes its
+    connection) and is handled like anywhere else, so it is not logged as an error.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _on_sigterm)
-    sys.unraisablehook = _quiet_about_our_interrupt
+    stop = WorkerStopper().install()
     from sqlalchemy.pool import NullPool, QueuePool  # the pools of the store's engines (truss_des.db.engine)
 
-    for pool in (NullPool, QueuePool):
-        logging.getLogger(f"{pool.__module__}.{pool.__name__}").addFilter(_not_our_interrupt)
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-        except OSError:  # pragma: no cover - no libc: orphans then stop when they next talk to the pool
-            pass
-        # the sweep process may have died before the line above: then no signal will ever come, and an
-        # orphan would wait on the task queue forever (seen with kill -9 during the pool's start-up)
-        parent = multiprocessing.parent_process()
-        if parent is not None and os.getppid() != parent.pid:
-            os._exit(EXIT_INTERRUPTED)
+    stop.quiet_loggers(f"{pool.__module__}.{pool.__name__}" for pool in (NullPool, QueuePool))
 
 
 def _template() -> Path:
@@ -170,7 +109,8 @@ def _template() -> Path:
 
     Creating a schema runs the migrations (tens to hundreds of ms); copying a file takes microseconds.
     """
-    if _state["template"] is None:
+    global _template_path
+    if _template_path is None:
         from truss_des.db.store import open_store
 
         folder = tempfile.mkdtemp(prefix="truss-des-worker-")
@@ -178,8 +118,8 @@ def _template() -> Path:
         path = Path(folder) / "template.db"
         with open_store(str(path)):
             pass
-        _state["template"] = path
-    return _state["template"]
+        _template_path = path
+    return _template_path
 
 
 def _new_part(folder: Path, key: str) -> Path:
@@ -193,16 +133,18 @@ def _worker_name() -> str:
 
 
 def compute(task: RunTask, store=None) -> RunOutcome:
-    """Run ``task`` and deliver it by its transport; ``store`` is the open store for in-process runs."""
-    _state["in_task"] = True
-    try:
-        return _compute(task, store)
-    except KeyboardInterrupt:
-        if store is None and signal.getsignal(signal.SIGTERM) is _on_sigterm:
-            os._exit(EXIT_INTERRUPTED)  # a pool worker told to stop: the run is marked, leave now
-        raise
-    finally:
-        _state["in_task"] = False
+    """Run ``task`` and deliver it by its transport; ``store`` is the open store for in-process runs.
+
+    The run stops on the stopper this process installed (a pool worker's, or the sweep command's for
+    in-process runs): see :mod:`truss_des.stopping`."""
+    stop = installed()
+    with stop.running() if stop is not None else contextlib.nullcontext():
+        try:
+            return _compute(task, store)
+        except KeyboardInterrupt:
+            if store is None and isinstance(stop, WorkerStopper):
+                os._exit(EXIT_INTERRUPTED)  # a pool worker told to stop: the run is marked, leave now
+            raise
 
 
 def _compute(task: RunTask, store) -> RunOutcome:
@@ -264,7 +206,7 @@ def _run(task: RunTask, sink, sweep_id: int | None | str = "task") -> RunOutcome
     started = time.perf_counter()
     sweep = task.sweep_id if sweep_id == "task" else sweep_id
     try:
-        result = execute(task.config, sink, _stop_requested, sweep_id=sweep, run_key=task.key)
+        result = execute(task.config, sink, sweep_id=sweep, run_key=task.key, stop=installed())
     except Exception:  # noqa: BLE001 - any model error becomes this run's 'failed' outcome
         return RunOutcome(task.key, "failed", None, time.perf_counter() - started, 0, 0,
                           error=traceback.format_exc(limit=8), worker=_worker_name())
