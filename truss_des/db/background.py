@@ -25,7 +25,8 @@ was busy with the child, which cost more than SQLite did. So messages are queued
 with non-blocking ``send``/``recv`` at each store call (a queue that grows beyond
 ``MAX_QUEUED_BYTES`` waits for the child). The simulation never waits for the child to start up.
 
-Interruptions: the main process alone decides what SIGINT and SIGTERM mean. The child runs in a session
+Interruptions: the main process alone decides what SIGINT and SIGTERM mean (:mod:`truss_des.stopping`
+says what each process does with them). The child runs in a session
 of its own, so a Ctrl-C in the terminal or a ``kill -TERM -<pgid>`` of the command's process group never
 reaches it, and it ignores both signals, so one sent to every process of the command (``pkill``, systemd
 stopping a service's cgroup, a batch scheduler ending a job) does not kill it either: the main process
@@ -45,7 +46,6 @@ from __future__ import annotations
 import contextlib
 import pickle
 import selectors
-import signal
 import socket
 import struct
 import subprocess
@@ -60,11 +60,11 @@ from sqlalchemy.engine import make_url
 from truss_des.db.engine import DATABASE_ERRORS, make_engine, shown, translate
 from truss_des.db.writer import write_entries
 from truss_des.errors import StoreError
+from truss_des.stopping import StopSignalMask, ignore_stop_signals
 
 HEADER = struct.Struct("!Q")
 MAX_QUEUED_BYTES = 64 * 2**20  # pickled batches not yet taken by the child; beyond that the run waits
 STOP_TIMEOUT = 120.0  # seconds close() waits for the child to commit and exit before killing it
-STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}  # what the child ignores: the main process decides
 
 
 def _frame(message: object) -> bytes:
@@ -78,13 +78,13 @@ class BackgroundWriter:
     def __init__(self, url: URL) -> None:
         self._url = url
         ours, theirs = socket.socketpair()
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, ())  # as it is now (unchanged): restored whatever happens
+        mask = StopSignalMask()  # the mask as it is now (unchanged): restored whatever happens
         process = None
         try:
             # blocked, not ignored, in this thread while the child starts: a signal for this process waits
             # until the unblock below (or goes to another thread), and the child inherits the mask through
-            # exec, so it cannot die of one before it ignores them (_ignore_stop_signals)
-            signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+            # exec, so it cannot die of one before it ignores them (ignore_stop_signals)
+            mask.block()
             try:
                 process = subprocess.Popen(
                     [sys.executable, "-m", "truss_des.db.background", str(theirs.fileno())],
@@ -92,13 +92,13 @@ class BackgroundWriter:
                     start_new_session=True)
             finally:
                 theirs.close()  # only the child holds its end: its exit is our end of file, and ours its
-                signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # one that came meanwhile lands here
+                mask.restore()  # one that came meanwhile lands here
             ours.setblocking(False)
         except BaseException:
             # a KeyboardInterrupt at the unblock above, or one already on its way as the signals were
             # blocked (then raised before the finally): unblock, and stop the child, sent nothing yet,
             # rather than leave it waiting for a URL until this process exits
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            mask.restore()
             theirs.close()
             ours.close()
             if process is not None:
@@ -353,14 +353,7 @@ def serve(sock: socket.socket) -> None:
         engine.dispose()
 
 
-def _ignore_stop_signals() -> None:
-    """Ignore SIGINT and SIGTERM, then unblock them: one that arrived during start-up is discarded."""
-    for signum in STOP_SIGNALS:
-        signal.signal(signum, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
-
-
 if __name__ == "__main__":
-    _ignore_stop_signals()  # the main process decides what an interruption means
+    ignore_stop_signals()  # the main process decides what an interruption means
     with socket.socket(fileno=int(sys.argv[1])) as channel:
         serve(channel)
