@@ -86,6 +86,7 @@ class Stopper:
     # -- installing -----------------------------------------------------------------------------
 
     def install(self) -> Stopper:
+        """Handle SIGTERM, and SIGINT unless it is ignored; returns the stopper."""
         self._set(signal.SIGTERM, self.handle)
         # started with SIGINT ignored: whoever started us asked for that, and Python keeps it so too
         if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
@@ -151,13 +152,14 @@ class WorkerStopper(Stopper):
             # the next sweep redoes it, so leave at once instead of unwinding through a pool that is dead
             os._exit(EXIT_INTERRUPTED)
         if not self._running:
-            os._exit(EXIT_INTERRUPTED)
+            os._exit(EXIT_INTERRUPTED)  # no run to mark: just go
         if self.requested:
-            return
+            return  # the first one is unwinding: let its cleanup finish
         self.request(signum)
         raise KeyboardInterrupt
 
     def install(self) -> WorkerStopper:
+        """Ignore SIGINT, handle SIGTERM, quiet the unraisable hook, and die with the parent process."""
         self._set(signal.SIGINT, signal.SIG_IGN)
         self._set(signal.SIGTERM, self.handle)
         self._hook, sys.unraisablehook = sys.unraisablehook, self.unraisablehook
