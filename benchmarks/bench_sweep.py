@@ -24,10 +24,10 @@ import time
 from pathlib import Path
 
 from truss_des.config import build_config
+from truss_des.db.merge import merge_run
 from truss_des.db.store import open_store
 from truss_des.runner import execute
 from truss_des.sweep import build_spec, load_preset, run_sweep
-from truss_des.sweep.merge import merge_run
 from truss_des.sweep.worker import RunTask, compute
 
 TARGET_SPEEDUP = 1.7
@@ -123,7 +123,7 @@ def transports(folder: Path) -> None:
     started = time.perf_counter()
     with open_store(str(folder / "file.db")) as store:
         run_id = store.begin_run(config, run_key="file")
-        merge_run(folder / "file.db", Path(outcome.part), run_id)
+        merge_run(store.database, Path(outcome.part), run_id)
     parent = time.perf_counter() - started
     print(f"  'file':    worker {worker:6.2f} s, sweep process {parent:6.2f} s "
           f"(begin_run + merge; {size / 1e6:.1f} MB file, {len(pickle.dumps(outcome))} B pickled)")

@@ -16,7 +16,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from truss_des.cli.common import DEFAULT_DB, console, err_console, fail, user_errors
+from truss_des.cli.common import DEFAULT_DB, console, err_console, fail, parse_db, user_errors
 from truss_des.errors import EXIT_USAGE
 
 
@@ -63,13 +63,14 @@ def audit(
         raise fail("--plot draws one iteration: add --iteration N or --last", EXIT_USAGE)
     kind_value = kind.value if kind is not None else None
     with user_errors():
+        database = parse_db(db)
         try:
             if iteration is not None:
-                result = audit_iteration(db, run, iteration)
+                result = audit_iteration(database, run, iteration)
             elif last:
-                result = audit_last(db, run, kind_value)
+                result = audit_last(database, run, kind_value)
             else:
-                result = list_deadlocks(db, run, kind_value)
+                result = list_deadlocks(database, run, kind_value)
         except AuditError as exc:
             raise fail(str(exc), EXIT_USAGE) from None
     if plot is not None:

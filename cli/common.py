@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import sys
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
@@ -12,10 +13,21 @@ from rich.markup import escape
 
 from truss_des.errors import EXIT_DATABASE, EXIT_INTERRUPTED, EXIT_USAGE, ConfigError, StoreError
 
+if TYPE_CHECKING:  # pragma: no cover - the CLI starts without SQLAlchemy; parse_db imports it when needed
+    from truss_des.db.database import Database
+
 console = Console()
 err_console = Console(stderr=True)
 
 DEFAULT_DB = "truss-des.db"
+
+
+def parse_db(text: str) -> Database:
+    """``--db`` as the one value a command hands on (call it inside :func:`user_errors`: an empty or
+    unparsable ``--db`` is a database error, exit code 3). Nothing is opened here."""
+    from truss_des.db.database import Database
+
+    return Database.of(text)
 
 
 def fail(message: str, code: int) -> typer.Exit:

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from truss_des.cli.common import DEFAULT_DB, console, user_errors
+from truss_des.cli.common import DEFAULT_DB, console, parse_db, user_errors
 
 app = typer.Typer(help="Manage an experiment database's schema.", no_args_is_help=True)
 
@@ -19,7 +19,7 @@ def upgrade(db: DbOption = DEFAULT_DB) -> None:
     from truss_des.db.admin import upgrade_database
 
     with user_errors():
-        before, after = upgrade_database(db)
+        before, after = upgrade_database(parse_db(db))
     if before == after:
         console.print(f"database already at the current schema (revision {after})", highlight=False)
     else:
@@ -32,5 +32,5 @@ def current(db: DbOption = DEFAULT_DB) -> None:
     from truss_des.db.admin import describe_revision
 
     with user_errors():
-        line = describe_revision(db)
+        line = describe_revision(parse_db(db))
     console.print(line, highlight=False)

@@ -15,7 +15,7 @@ import click
 import typer
 from typer.core import TyperCommand
 
-from truss_des.cli.common import DEFAULT_DB, err_console, user_errors
+from truss_des.cli.common import DEFAULT_DB, err_console, parse_db, user_errors
 
 
 class Format(str, Enum):
@@ -78,7 +78,7 @@ def query(
 
     with user_errors():
         params = dict(_pair(item) for item in param or [])
-        result = run_query(db, sql, params, timeout=timeout, max_rows=max_rows)
+        result = run_query(parse_db(db), sql, params, timeout=timeout, max_rows=max_rows)
     _print(result, format_)
     if result.truncated:
         err_console.print(f"note: output cut at {max_rows} rows (--max-rows)", style="yellow", highlight=False)

@@ -12,7 +12,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from truss_des.cli.common import DEFAULT_DB, console, fail, user_errors
+from truss_des.cli.common import DEFAULT_DB, console, fail, parse_db, user_errors
 from truss_des.config import parse_override
 from truss_des.errors import EXIT_USAGE
 
@@ -51,7 +51,7 @@ def report(
         raise fail(f"--curve-window must be at least 1 (got {curve_window})", EXIT_USAGE)
     with user_errors():
         try:
-            result = write_report(db, out, sweep_id=sweep, where=_where(where), window=window,
+            result = write_report(parse_db(db), out, sweep_id=sweep, where=_where(where), window=window,
                                   tolerance=tolerance, curve_window=curve_window)
         except ReportError as exc:
             raise fail(str(exc), EXIT_USAGE) from None

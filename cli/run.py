@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from truss_des.cli.common import DEFAULT_DB, console, user_errors
+from truss_des.cli.common import DEFAULT_DB, console, parse_db, user_errors
 from truss_des.config import Config, load_config
 from truss_des.runner import RunResult, execute
 
@@ -94,7 +94,7 @@ def run(
             from truss_des.db.store import open_store
 
             # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
-            with open_store(db, background=True) as sink:
+            with open_store(parse_db(db), background=True) as sink:
                 result = _learn(cfg, sink, quiet, stops)
         else:
             result = _learn(cfg, None, quiet, stops)

@@ -16,7 +16,7 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, 
                            TimeRemainingColumn)
 from rich.table import Table
 
-from truss_des.cli.common import DEFAULT_DB, console, err_console, user_errors
+from truss_des.cli.common import DEFAULT_DB, console, err_console, parse_db, user_errors
 from truss_des.config import ConfigError
 from truss_des.errors import EXIT_RUNTIME
 from truss_des.sweep import grid as grids
@@ -91,12 +91,13 @@ def sweep(
             check_workers(workers)
             if executor != "process" and not quiet:
                 err_console.print(f"note: --workers applies to --executor process; {executor} ignores it")
+        database = parse_db(db)
         if dry_run:
-            _print_plan(preview(spec, db))
+            _print_plan(preview(spec, database))
             return
         _sigterm_as_interrupt()
-        report = _execute(spec, db, executor, workers, scheduler, quiet)
-        _print_report(report, collect(db, report.plan))
+        report = _execute(spec, database, executor, workers, scheduler, quiet)
+        _print_report(report, collect(database, report.plan))
     if report.failed:
         for outcome in report.failed[:3]:
             err_console.print(f"[bold red]run {outcome.key} failed:[/]\n{outcome.error}", highlight=False)

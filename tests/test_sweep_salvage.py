@@ -18,11 +18,11 @@ from db_support import pg_url  # noqa: F401 - fixture
 from sqlalchemy import create_engine, text
 from sweep_support import assert_same_results, tiny_spec
 
+from truss_des.db import merge as merges
 from truss_des.db.store import open_store
 from truss_des.runner import execute
 from truss_des.sim.learner import LearningRun
 from truss_des.sweep import expand, run_sweep
-from truss_des.sweep import sweep as sweeps
 from truss_des.sweep.sweep import _Delivery
 
 SPEC = tiny_spec(max_iterations=12)  # 8 runs; none converges within 12 iterations, so each stores 12
@@ -89,7 +89,7 @@ def test_sqlite_a_run_its_worker_was_stopped_finishing_is_marked_interrupted_wit
         sweep_id = store.begin_sweep(SPEC.name, SPEC.to_dict(), SPEC.root_seed)
         store.begin_run(delivered.config, sweep_id=sweep_id, run_key=delivered.key)  # the merge's 'running' row
         by_key = {run.key: run for run in runs}
-        _Delivery(store, str(db), sweep_id, by_key, scratch).salvage([run.key for run in runs[:3]])
+        _Delivery(store, sweep_id, by_key, scratch).salvage([run.key for run in runs[:3]])
     stored = rows(db)
     assert stored[finished.key] == ("interrupted", 12, 12, None), stored  # all of it stored, but not finished
     assert stored[delivered.key] == ("complete", 12, 12, 0), stored  # its file holds it complete: kept
@@ -114,7 +114,7 @@ def test_postgresql_a_run_left_running_is_marked_interrupted_with_its_count_and_
     assert rows(db)[finished.key] == ("running", None, 12, None)
     keys = [run.key for run in runs[:3]]
     with open_store(db) as store:
-        cleanup = _Delivery(store, db, sweep_id, {run.key: run for run in runs}, Path("/nonexistent"))
+        cleanup = _Delivery(store, sweep_id, {run.key: run for run in runs}, Path("/nonexistent"))
         cleanup.salvage(keys, mark_running=False)  # Dask workers go on writing their runs: not touched
         assert rows(db)[finished.key][0] == "running"
         cleanup.salvage(keys)
@@ -146,7 +146,7 @@ def test_the_cleanup_marks_through_a_connection_of_its_own_when_the_store_cannot
     store = open_store(db)
     store._conn.close()  # as if the interruption had left the store's connection unusable
     try:
-        _Delivery(store, str(db), None, {run.key: run for run in runs}, tmp_path).salvage([runs[0].key])
+        _Delivery(store, None, {run.key: run for run in runs}, tmp_path).salvage([runs[0].key])
     finally:
         store.engine.dispose()
     assert rows(db) == {runs[0].key: ("interrupted", 12, 12, None)}
@@ -160,7 +160,7 @@ def test_a_stop_while_the_sweep_process_merges_a_finished_run_keeps_it_complete(
     after the merge commits: that run ends up complete, the runs in the workers interrupted with their
     count, nothing 'running'; the same sweep then completes identically."""
     db = tmp_path / "merge.db"
-    merge, merged = sweeps.merge_run, []
+    merge, merged = merges.merge_run, []
 
     def interrupted_merge(main, part, run_id):
         if merged:
@@ -170,7 +170,7 @@ def test_a_stop_while_the_sweep_process_merges_a_finished_run_keeps_it_complete(
             merge(main, part, run_id)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sweeps, "merge_run", interrupted_merge)
+    monkeypatch.setattr(merges, "merge_run", interrupted_merge)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(SPEC, str(db), workers=2, transport=transport)
     assert merged, "no run was merged"
@@ -178,7 +178,7 @@ def test_a_stop_while_the_sweep_process_merges_a_finished_run_keeps_it_complete(
     assert stored[merged[0]][0] == "complete", stored
     for status, iterations, count, _ in stored.values():
         assert status in ("complete", "interrupted") and iterations == count, stored
-    monkeypatch.setattr(sweeps, "merge_run", merge)
+    monkeypatch.setattr(merges, "merge_run", merge)
     report = run_sweep(SPEC, str(db), workers=2)
     assert len(report.plan.reused) == sum(status == "complete" for status, *_ in stored.values())
     assert_same_results(db, reference)

@@ -25,10 +25,7 @@ from __future__ import annotations
 import time
 from collections import defaultdict
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
-
-from sqlalchemy import URL
 
 from truss_des.audit import load
 from truss_des.audit.graph import cycle_edges, find_cycles
@@ -48,6 +45,7 @@ from truss_des.audit.model import (
     WaitGraph,
     WaitNode,
 )
+from truss_des.db.database import Database, Target
 from truss_des.sim.deadlock import classify
 from truss_des.sim.records import HosvWait
 from truss_des.sim.rules import parse_condition
@@ -59,7 +57,7 @@ TRAVEL_ACTIONS = (1, 2, 3)
 
 # -- the library entry points ---------------------------------------------------------------------
 
-def audit_iteration(target: str | Path | URL, run_id: int, iteration: int) -> Audit:
+def audit_iteration(target: Target, run_id: int, iteration: int) -> Audit:
     """Explain why iteration ``iteration`` of run ``run_id`` deadlocked.
 
     Raises :class:`AuditError` when the run or iteration is not stored or the iteration did not
@@ -81,19 +79,20 @@ def audit_iteration(target: str | Path | URL, run_id: int, iteration: int) -> Au
     return build_audit(run, row, head, waits, fired, rules, earlier, queried)
 
 
-def audit_last(target: str | Path | URL, run_id: int, kind: str | None = None) -> Audit:
+def audit_last(target: Target, run_id: int, kind: str | None = None) -> Audit:
     """Audit the run's last deadlock (of ``kind``, when given)."""
     _check_kind(kind)
-    with load.reading(target) as conn:
+    database = Database.of(target)
+    with load.reading(database) as conn:
         run = load.run_info(conn, run_id)
         found = load.deadlocked_iterations(conn, run_id, kind)
     if not found:
         what = f"no deadlock of kind {kind}" if kind else "no deadlock"
         raise AuditError(f"run {run_id} has {what} among its {run.iterations} stored iterations")
-    return audit_iteration(target, run_id, found[-1])
+    return audit_iteration(database, run_id, found[-1])
 
 
-def list_deadlocks(target: str | Path | URL, run_id: int, kind: str | None = None) -> DeadlockList:
+def list_deadlocks(target: Target, run_id: int, kind: str | None = None) -> DeadlockList:
     """The run's deadlocks (iteration, time, kind, HOSVs involved) and the distribution of kinds."""
     _check_kind(kind)
     with load.reading(target) as conn:

@@ -1,8 +1,8 @@
 """Read-only queries the audit needs, on one connection, with SQLAlchemy Core.
 
-An audit must never change the database it explains, so SQLite files are opened through the same
-``mode=ro`` connection :mod:`truss_des.db.query` gives users (a missing file is an error, not a new
-empty database). Every query is keyed by the primary keys of the schema, so an audit reads only
+An audit must never change the database it explains, so it reads through
+:func:`truss_des.db.database.reading`: a read-only connection, the one ``truss-des query`` gives users
+(a missing file is an error, not a new empty database). Every query is keyed by the primary keys of the schema, so an audit reads only
 the one iteration it explains — except one: the strengths an HOSV's *unfired* alternatives had
 when the iteration ran. Those were last written by some earlier iteration. With an index led by
 ``(run_id, hosv, rule_id)`` on ``fired_rules`` each is one index seek; without it the audit falls
@@ -12,20 +12,15 @@ back to scanning the run's earlier trace once (correct, but it grows with the ru
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from sqlalchemy import URL, Connection, and_, create_engine, func, inspect, select, tuple_
-from sqlalchemy.pool import NullPool
+from sqlalchemy import Connection, and_, func, inspect, select, tuple_
 
 from truss_des.audit.model import AuditError, RunInfo
-from truss_des.db import migrate
-from truss_des.db.engine import DATABASE_ERRORS, check_sqlite_path, is_sqlite, make_engine, resolve_url, shown, translate
+from truss_des.db.database import reading  # noqa: F401 - the audit reads through load.reading
 from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
-from truss_des.errors import StoreError
 
 FIRED = FiredRule.__table__
 WAITS = DeadlockWait.__table__
@@ -33,37 +28,6 @@ RULES = RuleStrength.__table__
 ITERATIONS = Iteration.__table__
 DEADLOCKS = Deadlock.__table__
 RUNS = Run.__table__
-
-
-@contextlib.contextmanager
-def reading(target: str | Path | URL) -> Iterator[Connection]:
-    """One read-only connection to ``target``; every database failure becomes a StoreError."""
-    url = resolve_url(target)
-    if is_sqlite(url):
-        from truss_des.db.query import readonly_sqlite
-
-        check_sqlite_path(url, must_exist=True)
-        engine = create_engine("sqlite://", creator=lambda: readonly_sqlite(url)[0], poolclass=NullPool)
-    else:
-        engine = make_engine(url)
-    try:
-        with engine.connect() as connection:
-            _check_schema(connection, url)
-            yield connection
-    except (StoreError, AuditError):
-        raise
-    except DATABASE_ERRORS as exc:
-        raise translate(exc, url, "reading") from None
-    finally:
-        engine.dispose()
-
-
-def _check_schema(connection: Connection, url: URL) -> None:
-    found = migrate.state(connection)
-    if found == "empty":
-        raise StoreError(f"{shown(url)} holds no truss-des runs yet")
-    if found != "head":
-        migrate.ensure_current(connection, shown(url))  # raises with the fix for old/new/foreign
 
 
 def run_info(conn: Connection, run_id: int) -> RunInfo:

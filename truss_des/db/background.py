@@ -7,13 +7,14 @@ process of their own leaves the simulation a small overhead on a machine with a 
 
 The child is a fresh interpreter (``python -m truss_des.db.background``): nothing of the parent's state
 (threads, open connections) is forked into it, and unlike multiprocessing's spawn it never re-imports
-the caller's ``__main__``. It opens its own engine on the same URL and writes each batch it receives in
+the caller's ``__main__``. It opens its own connection to the same database and writes each batch it receives in
 one transaction with the same :func:`~truss_des.db.writer.write_entries` the in-process writer uses,
 so the rows are identical and a batch — whole iterations — is committed entirely or not at all.
 
 Protocol, over one socket pair, each message a pickle behind an 8-byte length:
 
-* main -> child: the database URL first (never on the command line: it may hold a password), then
+* main -> child: the :class:`~truss_des.db.database.Database` first (never on the command line: its URL
+  may hold a password), then
   ``("batch", seq, entries)`` with the :class:`~truss_des.db.writer.TraceWriter`'s plain-tuple rows,
   and ``("stop",)`` at the end;
 * child -> main: ``("ok", seq)`` once batch ``seq`` is committed, or ``("error", seq, message)`` —
@@ -54,10 +55,8 @@ import time
 from collections import deque
 from collections.abc import Iterator
 
-from sqlalchemy import URL
-from sqlalchemy.engine import make_url
-
-from truss_des.db.engine import DATABASE_ERRORS, make_engine, shown, translate
+from truss_des.db.database import Database
+from truss_des.db.engine import DATABASE_ERRORS, translate
 from truss_des.db.writer import write_entries
 from truss_des.errors import StoreError
 
@@ -75,8 +74,8 @@ def _frame(message: object) -> bytes:
 class BackgroundWriter:
     """The main-process side: queues batches for the writer process and tracks what it committed."""
 
-    def __init__(self, url: URL) -> None:
-        self._url = url
+    def __init__(self, database: Database) -> None:
+        self._database = database
         ours, theirs = socket.socketpair()
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, ())  # as it is now (unchanged): restored whatever happens
         process = None
@@ -107,7 +106,7 @@ class BackgroundWriter:
             raise
         self._process = process
         self._sock = ours
-        self._out: deque[memoryview] = deque([memoryview(_frame(url.render_as_string(hide_password=False)))])
+        self._out: deque[memoryview] = deque([memoryview(_frame(database))])
         self._queued = 0  # bytes in self._out (approximate: only used to bound memory)
         self._in = bytearray()
         self._handed = 0  # batches queued
@@ -214,13 +213,13 @@ class BackgroundWriter:
         """The child's error, or an error saying it stopped before committing what it was handed."""
         if self._broken:
             return self._error or StoreError(
-                f"handing iterations to the background writer for {shown(self._url)} was interrupted; "
+                f"handing iterations to the background writer for {self._database.shown} was interrupted; "
                 "they are not stored")
         if self._error is None and self._gone and self._committed < self._handed:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self._process.wait(timeout=5)
             self._error = StoreError(
-                f"the background writer for {shown(self._url)} stopped (exit code {self._process.returncode}) "
+                f"the background writer for {self._database.shown} stopped (exit code {self._process.returncode}) "
                 "before committing every batch; the iterations it had not committed are not stored")
         return self._error
 
@@ -316,18 +315,14 @@ def _reply(sock: socket.socket, message: tuple) -> bool:
 
 def serve(sock: socket.socket) -> None:
     """Commit each batch received, in order, one transaction each, until ("stop",) or end of file."""
-    url_text = _receive(sock)
-    if url_text is None:
+    database = _receive(sock)
+    if database is None:
         return
-    url = make_url(url_text)
+    closer = contextlib.ExitStack()
     try:
-        engine = make_engine(url)
-        connection = engine.connect()
+        connection = closer.enter_context(database.connect(doing="connecting to"))
     except StoreError as exc:
         _reply(sock, ("error", 0, str(exc)))
-        return
-    except DATABASE_ERRORS as exc:
-        _reply(sock, ("error", 0, str(translate(exc, url, "connecting to"))))
         return
     try:
         while True:
@@ -339,18 +334,17 @@ def serve(sock: socket.socket) -> None:
                 with connection.begin():
                     write_entries(connection, entries)
             except DATABASE_ERRORS as exc:
-                _reply(sock, ("error", seq, str(translate(exc, url, "writing iterations to"))))
+                _reply(sock, ("error", seq, str(translate(exc, database, "writing iterations to"))))
                 return
             except Exception as exc:  # noqa: BLE001 - whatever it is, the main process must hear of it
                 _reply(sock, ("error", seq, f"the background writer failed while writing iterations to "
-                                            f"{shown(url)}: {type(exc).__name__}: {exc}"))
+                                            f"{database.shown}: {type(exc).__name__}: {exc}"))
                 return
             if not _reply(sock, ("ok", seq)):
                 return
     finally:
-        with contextlib.suppress(*DATABASE_ERRORS):
-            connection.close()
-        engine.dispose()
+        with contextlib.suppress(StoreError):  # every batch acknowledged is committed: closing adds nothing
+            closer.close()
 
 
 def _ignore_stop_signals() -> None:

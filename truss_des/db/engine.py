@@ -1,8 +1,9 @@
-"""Turning what the user typed after ``--db`` into a working engine, or into a clear error.
+"""Engines and error messages: the machinery behind :meth:`truss_des.db.database.Database.connect`.
 
-Users give either a file path (``results.db``) or any SQLAlchemy URL. Every way that can fail — a
-missing directory, a directory, a file that is not a database, a corrupt or read-only file, a
-PostgreSQL server that is down or rejects the password, a driver that is not installed — becomes a
+Nothing outside :mod:`truss_des.db.database` makes an engine: this module only says *how* one is
+configured, and how a database exception reads to a user. Every way opening or using a database can
+fail — a file that is not a database, a corrupt or read-only file, a PostgreSQL server that is down
+or rejects the password, a driver that is not installed, a full disk — becomes a
 :class:`~truss_des.errors.StoreError` whose message says what to do, never a traceback, and never
 shows a password.
 
@@ -10,6 +11,10 @@ SQLite is configured for one writer and many readers: WAL journal, ``synchronous
 WAL: a crash loses at most the last commits, never consistency), a busy timeout so parallel sweep
 workers queue instead of failing, foreign keys on, and ``BEGIN IMMEDIATE`` for every transaction so
 a writer takes the write lock up front instead of failing half-way on a lock upgrade.
+
+A SQLite file opened for reading only (audit, report, loaders, ``truss-des query``) is a ``mode=ro``
+connection with ``query_only`` and an authorizer that denies everything but reading (no ATTACH, no
+PRAGMA that sets a value, no writes to temp tables), whatever SQL is run on it.
 """
 
 from __future__ import annotations
@@ -17,35 +22,27 @@ from __future__ import annotations
 import re
 import sqlite3
 from pathlib import Path
+from typing import TYPE_CHECKING
+from urllib.parse import quote
 
 from sqlalchemy import URL, Engine, create_engine, event
-from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError, SQLAlchemyError
 from sqlalchemy.pool import NullPool, StaticPool
 
 from truss_des.errors import StoreError
 
+if TYPE_CHECKING:  # pragma: no cover - typing only (database.py imports this module)
+    from truss_des.db.database import Database
+
 BUSY_TIMEOUT_MS = 30_000
 POSTGRES_EXTRA = "pip install 'truss-des[postgres]'"
-
-
-def resolve_url(target: str | Path | URL) -> URL:
-    """A bare path becomes a SQLite URL; anything with ``://`` is parsed as an SQLAlchemy URL."""
-    if isinstance(target, URL):
-        url = target
-    elif isinstance(target, Path) or "://" not in str(target):
-        text = str(target)
-        if not text.strip():
-            raise StoreError("empty --db: give a SQLite file path (e.g. results.db) or an SQLAlchemy URL")
-        return URL.create("sqlite", database=text)
-    else:
-        try:
-            url = make_url(str(target))
-        except ArgumentError:
-            raise StoreError(f"not a database URL or file path: {redact(str(target))}") from None
-    if url.drivername == "postgresql":  # psycopg 3 is the driver we ship and test
-        url = url.set(drivername="postgresql+psycopg")
-    return url
+# the longest string or blob a read-only query may build: randomblob(10**9) would allocate a gigabyte
+# in one uninterruptible call, out of reach of any time limit; stored values are far below this
+MAX_VALUE_BYTES = 64 * 1024 * 1024
+# PRAGMAs that only report, even when given an argument (a table or index name)
+READ_PRAGMAS = {"table_info", "table_xinfo", "index_list", "index_info", "index_xinfo", "foreign_key_list",
+                "table_list", "function_list", "pragma_list", "collation_list", "compile_options",
+                "database_list", "foreign_key_check", "integrity_check", "quick_check"}
 
 
 def redact(text: str) -> str:
@@ -56,42 +53,6 @@ def redact(text: str) -> str:
 def shown(url: URL) -> str:
     """The URL as it may appear in messages: password hidden."""
     return url.render_as_string(hide_password=True)
-
-
-def is_sqlite(url: URL) -> bool:
-    return url.get_backend_name() == "sqlite"
-
-
-def sqlite_file(url: URL) -> Path | None:
-    """The database file of a SQLite URL, or None for in-memory or URI forms we do not inspect."""
-    database = url.database or ""
-    if not database or database == ":memory:" or database.startswith("file:"):
-        return None
-    return Path(database)
-
-
-def check_sqlite_path(url: URL, *, must_exist: bool = False) -> None:
-    """Refuse paths SQLite would fail on with an obscure message, before connecting."""
-    path = sqlite_file(url)
-    if path is None:
-        return
-    if path.is_dir():
-        raise StoreError(f"--db {path} is a directory; give a database file inside it, e.g. {path / 'results.db'}")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.exists():
-        raise StoreError(f"cannot create database {path}: directory {parent} does not exist")
-    if must_exist and not path.exists():
-        raise StoreError(f"no database at {path}: run `truss-des run --db {path}` to create one")
-    if path.exists() and path.stat().st_size and not _looks_like_sqlite(path):
-        raise StoreError(f"{path} is not a SQLite database (wrong file header); give another --db file")
-
-
-def _looks_like_sqlite(path: Path) -> bool:
-    try:
-        with path.open("rb") as handle:
-            return handle.read(16) == b"SQLite format 3\x00"
-    except OSError as exc:
-        raise StoreError(f"cannot read {path}: {exc.strerror}") from None
 
 
 def _sqlite_on_connect(dbapi_connection, _record) -> None:
@@ -120,24 +81,53 @@ def _sqlite_on_begin(connection) -> None:
     connection.exec_driver_sql("BEGIN" if connection.info.get("deferred") else "BEGIN IMMEDIATE")
 
 
-def make_engine(url: URL) -> Engine:
-    """An engine for ``url``: SQLite with our pragmas and BEGIN IMMEDIATE, others as configured."""
+def make_engine(url: URL, where: str | None = None) -> Engine:
+    """An engine for ``url``: SQLite with our pragmas and BEGIN IMMEDIATE, others as configured.
+
+    ``where`` names the database in messages (default: ``url`` without its password)."""
+    where = where or shown(url)
     try:
-        if is_sqlite(url):
+        if url.get_backend_name() == "sqlite":
             engine = create_engine(url, poolclass=_sqlite_pool(url))
             event.listen(engine, "connect", _sqlite_on_connect)
             event.listen(engine, "begin", _sqlite_on_begin)
             return engine
         return create_engine(url, pool_pre_ping=True)
     except (ImportError, NoSuchModuleError) as exc:
-        raise StoreError(missing_driver(url, exc)) from None
+        raise StoreError(missing_driver(url, exc, where)) from None
     except ArgumentError as exc:
-        raise StoreError(f"cannot use database URL {shown(url)}: {exc}") from None
+        raise StoreError(f"cannot use database URL {where}: {exc}") from None
 
 
 def _sqlite_pool(url: URL):
     """In-memory databases live in their one connection; files are opened and closed with the store."""
     return StaticPool if (url.database or ":memory:") == ":memory:" else NullPool
+
+
+def _authorizer(action: int, arg1: str | None, arg2: str | None, _db: str | None, _trigger: str | None) -> int:
+    if action in (sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_FUNCTION, sqlite3.SQLITE_RECURSIVE):
+        return sqlite3.SQLITE_OK
+    if action == sqlite3.SQLITE_PRAGMA and arg1 is not None:
+        name = arg1.lower()
+        if name in READ_PRAGMAS or arg2 is None:
+            return sqlite3.SQLITE_OK
+    return sqlite3.SQLITE_DENY
+
+
+def readonly_sqlite(path: Path) -> sqlite3.Connection:
+    """A ``mode=ro`` connection to the SQLite file ``path`` that refuses everything but reading."""
+    uri = f"file:{quote(str(path.resolve()))}?mode=ro"
+    connection = sqlite3.connect(uri, uri=True, isolation_level=None, check_same_thread=False)
+    connection.execute("PRAGMA query_only = ON")
+    connection.set_authorizer(_authorizer)
+    if hasattr(connection, "setlimit"):  # Python >= 3.11
+        connection.setlimit(sqlite3.SQLITE_LIMIT_LENGTH, MAX_VALUE_BYTES)
+    return connection
+
+
+def make_readonly_sqlite_engine(path: Path) -> Engine:
+    """An engine whose every connection is :func:`readonly_sqlite` on ``path``."""
+    return create_engine("sqlite://", creator=lambda: readonly_sqlite(path), poolclass=NullPool)
 
 
 # DBAPI module -> the distribution that provides it, for the "not installed" message
@@ -146,26 +136,27 @@ DRIVER_PACKAGES = {"MySQLdb": "mysqlclient", "pymysql": "PyMySQL", "mysql": "mys
                    "pyodbc": "pyodbc", "pymssql": "pymssql", "oracledb": "oracledb", "cx_Oracle": "cx_Oracle"}
 
 
-def missing_driver(url: URL, exc: BaseException) -> str:
+def missing_driver(url: URL, exc: BaseException, where: str) -> str:
     if url.get_backend_name() == "postgresql" and url.get_driver_name() == "psycopg":
-        return f"the PostgreSQL driver for {shown(url)} is not installed: {POSTGRES_EXTRA}"
+        return f"the PostgreSQL driver for {where} is not installed: {POSTGRES_EXTRA}"
     module = (getattr(exc, "name", None) or "").split(".")[0]
     if module:
         package = DRIVER_PACKAGES.get(module, module)
-        return (f"the database driver for {shown(url)} is not installed (no Python module {module!r}): "
+        return (f"the database driver for {where} is not installed (no Python module {module!r}): "
                 f"pip install {package} (SQLite needs nothing; for PostgreSQL: {POSTGRES_EXTRA})")
-    return f"the database driver for {shown(url)} is not installed ({exc})"
+    return f"the database driver for {where} is not installed ({exc})"
 
 
-def translate(exc: BaseException, url: URL, doing: str) -> StoreError:
-    """One readable StoreError for a database exception raised while ``doing`` something."""
+def translate(exc: BaseException, database: Database, doing: str) -> StoreError:
+    """One readable StoreError for a database exception raised while ``doing`` something to ``database``."""
     original = getattr(exc, "orig", None) or exc
     message = str(original).strip().splitlines()[0] if str(original).strip() else type(original).__name__
-    if url.password:
-        message = message.replace(str(url.password), "***")
+    password = database.url.password
+    if password:
+        message = message.replace(str(password), "***")
     message = redact(message)
     lowered = message.lower()
-    where = shown(url)
+    where = database.shown
     if "file is not a database" in lowered:
         return StoreError(f"{where} is not a SQLite database ({message}); give another --db file")
     if "disk is full" in lowered or "no space left" in lowered:
@@ -180,7 +171,7 @@ def translate(exc: BaseException, url: URL, doing: str) -> StoreError:
     if "password authentication failed" in lowered:
         return StoreError(f"the server rejected the user or password for {where} ({message})")
     if isinstance(original, ImportError):
-        return StoreError(missing_driver(url, original))
+        return StoreError(missing_driver(database.url, original, where))
     if (isinstance(exc, DBAPIError) and exc.connection_invalidated) or ("connection" in lowered and "fail" in lowered):
         return StoreError(f"cannot connect to {where}: {message}")
     return StoreError(f"database error while {doing} {where}: {message}")
@@ -199,4 +190,3 @@ def _driver_errors() -> tuple[type[BaseException], ...]:
 
 
 DATABASE_ERRORS = (SQLAlchemyError, OSError, ImportError, *_driver_errors())
-

@@ -9,24 +9,13 @@ creates or changes a database: SQLite files are opened read-only, and a missing 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from sqlalchemy import URL, Table, create_engine, select
+from sqlalchemy import Table, select
 
-from truss_des.db import migrate
-from truss_des.db.engine import (
-    DATABASE_ERRORS,
-    check_sqlite_path,
-    is_sqlite,
-    make_engine,
-    resolve_url,
-    shown,
-    translate,
-)
+from truss_des.db.database import Target, reading
 from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength, Sweep
-from truss_des.errors import StoreError
 
 _ORDER = {
     "sweeps": ("id",), "runs": ("id",), "iterations": ("run_id", "number"),
@@ -35,18 +24,7 @@ _ORDER = {
 }
 
 
-def _reader(url: URL):
-    """An engine that cannot write: SQLite through a ``mode=ro`` connection, others as given."""
-    if not is_sqlite(url):
-        return make_engine(url)
-    from truss_des.db.query import readonly_sqlite
-
-    check_sqlite_path(url, must_exist=True)
-    return create_engine("sqlite://", creator=lambda: readonly_sqlite(url)[0])
-
-
-def _load(target: str | Path | URL, table: Table, filters: dict[str, Any]) -> pd.DataFrame:
-    url = resolve_url(target)
+def _load(target: Target, table: Table, filters: dict[str, Any]) -> pd.DataFrame:
     query = select(table)
     for name, value in filters.items():
         if value is None:
@@ -60,61 +38,44 @@ def _load(target: str | Path | URL, table: Table, filters: dict[str, Any]) -> pd
         else:
             query = query.where(column == value)
     query = query.order_by(*(table.c[name] for name in _ORDER[table.name]))
-    engine = _reader(url)
-    try:
-        with engine.connect() as connection:
-            _check_schema(connection, url)
-            return pd.read_sql(query, connection)
-    except StoreError:
-        raise
-    except DATABASE_ERRORS as exc:
-        raise translate(exc, url, "reading") from None
-    finally:
-        engine.dispose()
+    with reading(target) as connection:
+        return pd.read_sql(query, connection)
 
 
-def _check_schema(connection, url: URL) -> None:
-    found = migrate.state(connection)
-    if found == "empty":
-        raise StoreError(f"{shown(url)} holds no truss-des runs yet")
-    if found != "head":
-        migrate.ensure_current(connection, shown(url))
-
-
-def load_sweeps(url: str | Path | URL, **filters: Any) -> pd.DataFrame:
+def load_sweeps(url: Target, **filters: Any) -> pd.DataFrame:
     """Sweeps (name, spec, root seed), filtered by any column."""
     return _load(url, Sweep.__table__, filters)
 
 
-def load_runs(url: str | Path | URL, *, sweep_id: Any = None, method: Any = None, hosv: Any = None,
+def load_runs(url: Target, *, sweep_id: Any = None, method: Any = None, hosv: Any = None,
               status: Any = None, **filters: Any) -> pd.DataFrame:
     """Runs with every parameter column and their summary, e.g. ``load_runs(db, method=["d", "e"])``."""
     return _load(url, Run.__table__, dict(sweep_id=sweep_id, method=method, hosv=hosv, status=status, **filters))
 
 
-def load_iterations(url: str | Path | URL, run_id: Any = None, *, outcome: Any = None,
+def load_iterations(url: Target, run_id: Any = None, *, outcome: Any = None,
                     **filters: Any) -> pd.DataFrame:
     """Iterations (outcome, steps, fired-rule count, deadlock kind): the learning curve of each run."""
     return _load(url, Iteration.__table__, dict(run_id=run_id, outcome=outcome, **filters))
 
 
-def load_fired_rules(url: str | Path | URL, run_id: Any = None, iteration: Any = None, *, hosv: Any = None,
+def load_fired_rules(url: Target, run_id: Any = None, iteration: Any = None, *, hosv: Any = None,
                      **filters: Any) -> pd.DataFrame:
     """The fired-rule trace with every strength update; give ``run_id`` (and ``iteration``) on big databases."""
     return _load(url, FiredRule.__table__, dict(run_id=run_id, iteration=iteration, hosv=hosv, **filters))
 
 
-def load_deadlocks(url: str | Path | URL, run_id: Any = None, *, kind: Any = None, **filters: Any) -> pd.DataFrame:
+def load_deadlocks(url: Target, run_id: Any = None, *, kind: Any = None, **filters: Any) -> pd.DataFrame:
     """Deadlocks: when, which kind of Fig. 7, which HOSV detected it, and the evidence."""
     return _load(url, Deadlock.__table__, dict(run_id=run_id, kind=kind, **filters))
 
 
-def load_waits(url: str | Path | URL, run_id: Any = None, iteration: Any = None, **filters: Any) -> pd.DataFrame:
+def load_waits(url: Target, run_id: Any = None, iteration: Any = None, **filters: Any) -> pd.DataFrame:
     """Every HOSV's wait at each deadlock: where, holding what, waiting for what, since when, blocked by whom."""
     return _load(url, DeadlockWait.__table__, dict(run_id=run_id, iteration=iteration, **filters))
 
 
-def load_rules(url: str | Path | URL, run_id: Any = None, *, hosv: Any = None, **filters: Any) -> pd.DataFrame:
+def load_rules(url: Target, run_id: Any = None, *, hosv: Any = None, **filters: Any) -> pd.DataFrame:
     """Each HOSV's rule set with initial and final strengths."""
     return _load(url, RuleStrength.__table__, dict(run_id=run_id, hosv=hosv, **filters))
 

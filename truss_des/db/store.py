@@ -31,23 +31,13 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import URL, Connection, Engine, delete, func, insert, select, update
+from sqlalchemy import Connection, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 
 from truss_des.config import Config
-from truss_des.db import migrate
 from truss_des.db.background import BackgroundWriter
-from truss_des.db.engine import (
-    DATABASE_ERRORS,
-    check_sqlite_path,
-    enable_wal,
-    is_sqlite,
-    make_engine,
-    resolve_url,
-    shown,
-    sqlite_file,
-    translate,
-)
+from truss_des.db.database import Database, Target
+from truss_des.db.engine import DATABASE_ERRORS, translate
 from truss_des.db.models import (
     RUN_STATUSES,
     Deadlock,
@@ -130,11 +120,12 @@ def summary_columns(summary: RunSummary) -> dict[str, Any]:
 class RunStore:
     """Runs, their iterations and traces in one database; use through :func:`open_store`."""
 
-    def __init__(self, engine: Engine, connection: Connection, url: URL, writer: TraceWriter,
-                 background: BackgroundWriter | None = None) -> None:
-        self.engine = engine
-        self.url = url
+    def __init__(self, database: Database, connection: Connection, closer: contextlib.ExitStack,
+                 writer: TraceWriter, background: BackgroundWriter | None = None) -> None:
+        self.database = database
+        self.engine = connection.engine
         self._conn = connection
+        self._closer = closer  # leaves the Database.connect() block: closes the connection, disposes the engine
         self._writer = writer
         self._background = background
 
@@ -156,9 +147,9 @@ class RunStore:
         except IntegrityError as exc:
             if retry_conflicts:
                 raise
-            raise translate(exc, self.url, doing) from None
+            raise translate(exc, self.database, doing) from None
         except DATABASE_ERRORS as exc:
-            raise translate(exc, self.url, doing) from None
+            raise translate(exc, self.database, doing) from None
         finally:
             self._conn.info["deferred"] = False
 
@@ -202,7 +193,7 @@ class RunStore:
                     return result.inserted_primary_key[0]
             except IntegrityError:
                 continue
-        raise StoreError(f"could not record sweep {name!r} in {shown(self.url)}")  # pragma: no cover
+        raise StoreError(f"could not record sweep {name!r} in {self.database.shown}")  # pragma: no cover
 
     def begin_run(self, config: Config, *, sweep_id: int | None = None, run_key: str | None = None) -> int:
         """Insert a run with status 'running'; a not-complete run with the same key is replaced."""
@@ -222,7 +213,7 @@ class RunStore:
         if row is None:
             return
         if row.status == "complete":
-            raise StoreError(f"run {run_key!r} is already stored complete (run {row.id}) in {shown(self.url)}; "
+            raise StoreError(f"run {run_key!r} is already stored complete (run {row.id}) in {self.database.shown}; "
                              "it is not run again")
         delete_run(conn, row.id)
 
@@ -322,8 +313,7 @@ class RunStore:
             if self._background is not None:  # it exits first, so our connection is the last to close
                 background, self._background = self._background, None
                 failure = background.close()
-            self._conn.close()
-            self.engine.dispose()
+            self._closer.close()
         if failure is not None:
             raise failure
 
@@ -372,40 +362,21 @@ def mark_interrupted(conn: Connection, run_keys: Iterable[str]) -> int:
     return marked
 
 
-def mark_interrupted_in(target: str | Path | URL, run_keys: Iterable[str]) -> int:
+def mark_interrupted_in(target: Target, run_keys: Iterable[str]) -> int:
     """:func:`mark_interrupted` on a connection of its own, in one transaction (for cleanup code that
     cannot rely on a store's connection, e.g. after an interruption landed in one of its calls)."""
-    engine, connection, url = connect(target, must_exist=True)
-    try:
-        with connection.begin():
-            return mark_interrupted(connection, run_keys)
-    except DATABASE_ERRORS as exc:
-        raise translate(exc, url, "marking interrupted runs in") from None
-    finally:
-        connection.close()
-        engine.dispose()
+    database = Database.of(target)
+    with database.connect(must_exist=True, doing="marking interrupted runs in") as connection, connection.begin():
+        return mark_interrupted(connection, run_keys)
 
 
-def connect(target: str | Path | URL, *, must_exist: bool = False) -> tuple[Engine, Connection, URL]:
-    """Resolve ``target``, check it, and open one connection; every failure is a StoreError."""
-    url = resolve_url(target)
-    check_sqlite_path(url, must_exist=must_exist)
-    engine = make_engine(url)
-    try:
-        connection = engine.connect()
-    except DATABASE_ERRORS as exc:
-        engine.dispose()
-        raise translate(exc, url, "connecting to") from None
-    return engine, connection, url
-
-
-def open_store(target: str | Path | URL, *, batch_rows: int | None = None, batch_seconds: float | None = None,
+def open_store(target: Target, *, batch_rows: int | None = None, batch_seconds: float | None = None,
                background: bool = False) -> RunStore:
     """Open (creating at the current schema if new) the database ``target`` for storing runs.
 
-    ``target`` is a SQLite file path or any SQLAlchemy URL. Refuses, with a StoreError that says what
-    to do, anything it cannot safely write to: see :mod:`truss_des.db.engine` and
-    :mod:`truss_des.db.migrate` for the cases.
+    ``target`` is a :class:`~truss_des.db.database.Database`, a SQLite file path or any SQLAlchemy URL.
+    Refuses, with a StoreError that says what to do, anything it cannot safely write to: see
+    :mod:`truss_des.db.database`, :mod:`truss_des.db.engine` and :mod:`truss_des.db.migrate` for the cases.
 
     ``background=True`` commits the iterations from a writer process of its own (see
     :mod:`truss_des.db.background`), in smaller batches by default (10 000 rows or 0.5 s instead of
@@ -413,36 +384,21 @@ def open_store(target: str | Path | URL, *, batch_rows: int | None = None, batch
     requirement: an in-memory SQLite database (which no other process can see), or a writer process
     that cannot be started, gives the in-process writer.
     """
-    engine, connection, url = connect(target)
-    use_background = background and not (is_sqlite(url) and sqlite_file(url) is None)
+    database = Database.of(target)
+    use_background = background and not database.in_memory
     if batch_rows is None:
         batch_rows = 10_000 if use_background else 50_000
     if batch_seconds is None:
         batch_seconds = 0.5 if use_background else 2.0
-    try:
-        connection.info["deferred"] = False
-        migrate.ensure_current(connection, shown(url))
-        if connection.in_transaction():
-            connection.commit()
-        with connection.begin():  # a write that changes nothing: a read-only database fails here, not mid-run
-            connection.execute(delete(Sweep).where(Sweep.id == -1))
-        enable_wal(connection)
-    except StoreError:
-        connection.close()
-        engine.dispose()
-        raise
-    except DATABASE_ERRORS as exc:
-        connection.close()
-        engine.dispose()
-        raise translate(exc, url, "opening") from None
+    closer = contextlib.ExitStack()
+    connection = closer.enter_context(database.connect(check_schema=True, doing="opening"))
     writer = None
     if use_background:
         try:
-            writer = BackgroundWriter(url)
+            writer = BackgroundWriter(database)
         except (OSError, ValueError):  # no processes left under ulimit, no pass_fds (Windows): in-process
             writer = None
         except BaseException:  # a KeyboardInterrupt while it started (it stopped its child)
-            connection.close()
-            engine.dispose()
+            closer.close()
             raise
-    return RunStore(engine, connection, url, TraceWriter(batch_rows, batch_seconds), writer)
+    return RunStore(database, connection, closer, TraceWriter(batch_rows, batch_seconds), writer)

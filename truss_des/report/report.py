@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from sqlalchemy import URL
 
+from truss_des.db.database import Target
 from truss_des.report import claims as claim_checks
 from truss_des.report import figures
 from truss_des.report.summary import (
@@ -68,7 +68,7 @@ def prepare_output(out: Path) -> Path:
     return out
 
 
-def select(url: str | Path | URL, sweep_id: int | None = None, where: Mapping[str, Any] | None = None,
+def select(url: Target, sweep_id: int | None = None, where: Mapping[str, Any] | None = None,
            window: int | None = None, tolerance: float | None = None) -> Selection:
     """The runs a report is about; with ``window``/``tolerance``, convergence re-decided post hoc."""
     selection = load_selection(url, sweep_id=sweep_id, where=where)
@@ -133,7 +133,7 @@ def _write_text(path: Path, text: str) -> Path:
     return path
 
 
-def write_report(url: str | Path | URL, out: str | Path, *, sweep_id: int | None = None,
+def write_report(url: Target, out: str | Path, *, sweep_id: int | None = None,
                  where: Mapping[str, Any] | None = None, window: int | None = None,
                  tolerance: float | None = None, curve_window: int = 25) -> Report:
     """Compute the summary and claims of one selection and write every file of :data:`FILES` to ``out``."""

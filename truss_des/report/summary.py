@@ -27,15 +27,14 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import URL
 
 from truss_des.config import METHODS
 from truss_des.db import loaders
+from truss_des.db.database import Database, Target
 
 SUMMARY_COLUMNS = (
     "method", "hosv", "runs", "converged", "steps_mean", "steps_std", "iterations_mean", "iterations_std",
@@ -80,7 +79,7 @@ def _as_dict(value: Any) -> dict[str, Any]:
     return json.loads(value) if isinstance(value, str) else dict(value)
 
 
-def _choose_sweep(url: str | Path | URL, sweep_id: int | None) -> tuple[int | None, str | None, dict | None]:
+def _choose_sweep(url: Database, sweep_id: int | None) -> tuple[int | None, str | None, dict | None]:
     sweeps = loaders.load_sweeps(url)
     if sweep_id is not None:
         found = sweeps[sweeps["id"] == sweep_id]
@@ -96,7 +95,7 @@ def _choose_sweep(url: str | Path | URL, sweep_id: int | None) -> tuple[int | No
     raise ReportError(f"the database holds {len(sweeps)} sweeps; choose one with --sweep ID. {_listing(url, sweeps)}")
 
 
-def _listing(url: str | Path | URL, sweeps: pd.DataFrame) -> str:
+def _listing(url: Database, sweeps: pd.DataFrame) -> str:
     if sweeps.empty:
         return "it holds no sweeps"
     counts = loaders.load_runs(url)["sweep_id"].value_counts()
@@ -131,7 +130,7 @@ def _common_base(runs: pd.DataFrame) -> dict[str, Any]:
     return first
 
 
-def load_selection(url: str | Path | URL, sweep_id: int | None = None,
+def load_selection(url: Target, sweep_id: int | None = None,
                    where: Mapping[str, Any] | None = None) -> Selection:
     """The finished runs of one sweep (the only one, or ``sweep_id``), narrowed by ``where``, with iterations.
 
@@ -139,6 +138,7 @@ def load_selection(url: str | Path | URL, sweep_id: int | None = None,
     finish (status other than ``complete``) are left out and counted in ``skipped``.
     """
     where = dict(where or {})
+    url = Database.of(url)  # once: every loader below reads this one value
     chosen, name, spec = _choose_sweep(url, sweep_id)
     runs = loaders.load_runs(url, sweep_id=chosen) if chosen is not None else loaders.load_runs(url)
     if runs.empty:

@@ -4,7 +4,8 @@
 * :mod:`~truss_des.sweep.seeds` — each run's seed from the root seed and its replicate;
 * :mod:`~truss_des.sweep.keys` — each run's identity, the fingerprint of its resolved configuration;
 * :mod:`~truss_des.sweep.executors` — in this process, a process pool, or a Dask cluster;
-* :mod:`~truss_des.sweep.worker` and :mod:`~truss_des.sweep.merge` — how a run reaches the database;
+* :mod:`~truss_des.sweep.worker` — how a run reaches the database (a worker's run file is merged by
+  :mod:`truss_des.db.merge`: the database package is the only writer);
 * :mod:`~truss_des.sweep.sweep` — plan, execute, collect.
 """
 

@@ -13,29 +13,32 @@ worker computed what: a run's seed comes from the sweep's root seed and its repl
 (:mod:`truss_des.sweep.seeds`).
 
 Who writes. SQLite has one writer, so the sweep process does all writes: workers return each run
-as a private SQLite file that is merged in one transaction (:mod:`truss_des.sweep.merge`). With a
-server database (PostgreSQL) every worker opens its own store and writes its own runs.
+as a private SQLite file that the database package merges in one transaction (:mod:`truss_des.db.merge`).
+With a server database (PostgreSQL) every worker opens its own store and writes its own runs.
+
+The database is a :class:`~truss_des.db.database.Database` value from here down: :func:`run_sweep`,
+:func:`preview` and :func:`collect` accept a path or URL too and make the value once; everything they
+call, and every worker, gets that value.
 """
 
 from __future__ import annotations
 
-import contextlib
-import shutil
-import sqlite3
 import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from truss_des.config import ConfigError
 from truss_des.errors import StoreError
 from truss_des.sweep.executors import WorkerLost, make_executor
 from truss_des.sweep.grid import PlannedRun, SweepSpec, expand
-from truss_des.sweep.merge import merge_run
 from truss_des.sweep.worker import RunOutcome, RunTask, compute
+
+if TYPE_CHECKING:  # pragma: no cover - imported where used, so that the CLI starts without SQLAlchemy
+    from truss_des.db.database import Database, Target
 
 RETRIES_AFTER_WORKER_LOSS = 1
 
@@ -77,39 +80,23 @@ class SweepReport:
         return [o for o in self.outcomes.values() if o.status not in ("complete", "stored")]
 
 
-def _url(db: str):
-    from truss_des.db.engine import resolve_url
-
-    return resolve_url(db)
-
-
-def is_sqlite(db: str) -> bool:
-    from truss_des.db.engine import is_sqlite as sqlite_url
-
-    return sqlite_url(_url(db))
-
-
-def sqlite_path(db: str) -> Path | None:
-    from truss_des.db.engine import sqlite_file
-
-    url = _url(db)
-    return sqlite_file(url) if is_sqlite(db) else None
-
-
 def plan(spec: SweepSpec, store) -> Plan:
     """Expand ``spec`` and look up which of its runs are complete in ``store``."""
     runs = expand(spec)
     return Plan(spec, runs, frozenset(store.completed_run_keys([run.key for run in runs])))
 
 
-def preview(spec: SweepSpec, db: str) -> Plan:
+def preview(spec: SweepSpec, db: Target) -> Plan:
     """The plan against ``db`` without creating or changing it (``--dry-run``)."""
-    path = sqlite_path(db)
+    from truss_des.db.database import Database
+
+    database = Database.of(db)
+    path = database.sqlite_path
     if path is not None and not path.exists():
         return Plan(spec, expand(spec), frozenset())
     from truss_des.db.store import open_store
 
-    with open_store(db) as store:
+    with open_store(database) as store:
         return plan(spec, store)
 
 
@@ -124,11 +111,11 @@ def longest_first(runs: list[PlannedRun]) -> list[PlannedRun]:
     return sorted(runs, key=cost, reverse=True)
 
 
-def choose_transport(executor: str, db: str) -> str:
+def choose_transport(executor: str, db: Database) -> str:
     """How finished runs reach ``db`` for this executor (see :mod:`truss_des.sweep.worker`)."""
-    if executor == "local" or not is_sqlite(db):
+    if executor == "local" or not db.is_sqlite:
         return "direct"
-    if sqlite_path(db) is None:
+    if db.in_memory:
         raise ConfigError(f"--db {db}: an in-memory SQLite database lives in one process; "
                           "use --executor local or a database file")
     return "bytes" if executor == "dask" else "file"
@@ -136,7 +123,7 @@ def choose_transport(executor: str, db: str) -> str:
 
 def run_sweep(
     spec: SweepSpec,
-    db: str,
+    db: Target,
     *,
     executor: str = "process",
     workers: int | None = None,
@@ -152,21 +139,24 @@ def run_sweep(
     """
     started = time.perf_counter()
     pool = make_executor(executor, workers, scheduler)
-    mode = transport or choose_transport(executor, db)
+    from truss_des.db.database import Database
+
+    database = Database.of(db)
+    mode = transport or choose_transport(executor, database)
     if mode == "file" and executor == "dask":
         raise ConfigError("transport 'file' needs the workers on this machine; use 'bytes' with Dask")
     from truss_des.db.store import open_store
 
-    with pool, open_store(db) as store, tempfile.TemporaryDirectory(prefix="truss-des-sweep-") as scratch:
+    with pool, open_store(database) as store, tempfile.TemporaryDirectory(prefix="truss-des-sweep-") as scratch:
         sweep_id = store.begin_sweep(spec.name, spec.to_dict(), spec.root_seed)
         the_plan = plan(spec, store)
         report = SweepReport(the_plan, sweep_id, pool.name, pool.workers)
         if on_plan is not None:
             on_plan(the_plan)
         by_key = {run.key: run for run in the_plan.todo}
-        tasks = [RunTask(run.key, run.config, sweep_id, mode, db if mode == "direct" else None, scratch)
+        tasks = [RunTask(run.key, run.config, sweep_id, mode, database if mode == "direct" else None, scratch)
                  for run in longest_first(the_plan.todo)]
-        deliver = _Delivery(store, db, sweep_id, by_key, Path(scratch))
+        deliver = _Delivery(store, sweep_id, by_key, Path(scratch))
         fn = partial(compute, store=store) if executor == "local" else compute
         try:
             for attempt in range(1 + RETRIES_AFTER_WORKER_LOSS):
@@ -195,10 +185,11 @@ def run_sweep(
 class _Delivery:
     """Stores what a worker returned, by its transport; turns worker exceptions into outcomes."""
 
-    def __init__(self, store, db: str, sweep_id: int, runs: dict[str, PlannedRun], scratch: Path) -> None:
+    def __init__(self, store, sweep_id: int | None, runs: dict[str, PlannedRun], scratch: Path) -> None:
         self.store, self.sweep_id, self.runs, self.scratch = store, sweep_id, runs, scratch
-        self.main = sqlite_path(db)
-        self.reopenable = self.main is not None or not is_sqlite(db)  # not an in-memory database
+        self.database: Database = store.database
+        self.main = self.database.sqlite_path  # where run files are merged (None: workers write themselves)
+        self.reopenable = not self.database.in_memory
 
     def __call__(self, task: RunTask, result: Any) -> RunOutcome:
         if isinstance(result, (StoreError, ConfigError)):
@@ -237,9 +228,10 @@ class _Delivery:
             for key in keys:
                 for part in self._parts(key):
                     try:
-                        with contextlib.closing(sqlite3.connect(f"file:{part}?mode=ro", uri=True)) as probe:
-                            if probe.execute("SELECT count(*) FROM runs").fetchone()[0] != 1:
-                                continue  # the worker was stopped before it began the run
+                        from truss_des.db.merge import runs_in
+
+                        if runs_in(part) != 1:
+                            continue  # the worker was stopped before it began the run
                         task = RunTask(key, self.runs[key].config, self.sweep_id, "file")
                         self._merge(task, RunOutcome(key, "interrupted", None, 0.0, 0, 0, part=str(part)), task.config)
                     except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
@@ -253,7 +245,7 @@ class _Delivery:
                 if self.reopenable:
                     from truss_des.db.store import mark_interrupted_in
 
-                    mark_interrupted_in(self.store.url, keys)
+                    mark_interrupted_in(self.database, keys)
             except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
                 pass
 
@@ -268,12 +260,9 @@ class _Delivery:
             if result.payload is not None:
                 part.write_bytes(result.payload)
             run_id = self.store.begin_run(config, sweep_id=self.sweep_id, run_key=task.key)
-            try:
-                merge_run(self.main, part, run_id)
-            except (sqlite3.Error, OSError) as exc:  # e.g. the disk is full: rolled back, the run stays 'running'
-                from truss_des.db.engine import translate
+            from truss_des.db import merge
 
-                raise translate(exc, self.store.url, "storing a run in") from None
+            merge.merge_run(self.database, part, run_id)  # a full disk, say: rolled back, the run stays 'running'
         except KeyboardInterrupt:
             keep = True  # the sweep is being stopped: salvage() stores the run from this file
             raise
@@ -294,7 +283,7 @@ SUMMARY_COLUMNS = ("run_key", "status", "converged", "iterations", "convergence_
                    "best_steps", "wall_time")
 
 
-def collect(db: str, the_plan: Plan) -> dict[str, dict[str, Any]]:
+def collect(db: Target, the_plan: Plan) -> dict[str, dict[str, Any]]:
     """The stored summary of every run of the plan, by run key, whichever sweep first stored it.
 
     Read with plain SQL on the documented ``runs`` table, by key rather than by sweep: a run reused
@@ -302,20 +291,16 @@ def collect(db: str, the_plan: Plan) -> dict[str, dict[str, Any]]:
     """
     from sqlalchemy import bindparam, text
 
-    from truss_des.db.engine import make_engine
-
     keys = [run.key for run in the_plan.runs]
     query = text(f"SELECT {', '.join(SUMMARY_COLUMNS)} FROM runs WHERE run_key IN :keys").bindparams(
         bindparam("keys", expanding=True))
-    engine = make_engine(_url(db))
+    from truss_des.db.database import reading
+
     rows: dict[str, dict[str, Any]] = {}
-    try:
-        with engine.connect() as connection:
-            for start in range(0, len(keys), 500):
-                for row in connection.execute(query, {"keys": keys[start:start + 500]}).mappings():
-                    rows[row["run_key"]] = dict(row)
-    finally:
-        engine.dispose()
+    with reading(db) as connection:
+        for start in range(0, len(keys), 500):
+            for row in connection.execute(query, {"keys": keys[start:start + 500]}).mappings():
+                rows[row["run_key"]] = dict(row)
     return rows
 
 

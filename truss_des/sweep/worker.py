@@ -6,7 +6,7 @@ How a finished run reaches the database depends on the database (the *transport*
   many writers are normal; and the in-process executor, where the worker *is* the sweep process).
 * ``file`` — SQLite has one writer, the sweep process. The worker writes its run into a private,
   temporary SQLite file with the normal store, and returns the file's path; the sweep process copies
-  the rows into the main database in one transaction (:mod:`truss_des.sweep.merge`). The expensive
+  the rows into the main database in one transaction (:mod:`truss_des.db.merge`). The expensive
   part — turning a run into rows — happens in parallel in the workers; the parent's copy is a
   C-level ``INSERT ... SELECT``. Chosen over pickling the records back by measurement:
   ``benchmarks/bench_sweep.py --transports`` and docs/sweep.md give the figures.
@@ -35,10 +35,15 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from truss_des.config import Config
 from truss_des.errors import EXIT_INTERRUPTED
 from truss_des.runner import execute
 from truss_des.sim.records import IterationRecord, RunSummary
+
+if TYPE_CHECKING:  # pragma: no cover - the database package is imported only by what opens one
+    from truss_des.db.database import Database
 
 TRANSPORTS = ("direct", "file", "bytes", "records")
 
@@ -51,7 +56,7 @@ class RunTask:
     config: Config
     sweep_id: int | None
     transport: str
-    db: str | None = None  # for 'direct': the URL the worker writes to
+    db: Database | None = None  # for 'direct': the database the worker writes to (it pickles)
     scratch: str | None = None  # for 'file': the sweep's scratch directory (same machine)
 
 

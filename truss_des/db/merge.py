@@ -1,12 +1,18 @@
 """Copying one run from a worker's private SQLite file into the sweep's database, in one transaction.
 
+It lives in the database package, beside the store, because the database package is the only code that
+writes rows; the sweep (:mod:`truss_des.sweep.sweep`) calls :func:`merge_run` and :func:`runs_in`.
+
 With SQLite only the sweep process writes (SQLite has one writer at a time; many processes queueing
 for the lock would serialise the runs' writes anyway). Workers therefore store each run with the
 normal store into a private file of the same schema, and the sweep process copies it here: the run
 row was created by ``RunStore.begin_run`` (which also removes a stale unfinished run with the same
 key), and this fills in everything else. Children rows are ``INSERT ... SELECT`` from the attached
 file, all in one ``BEGIN IMMEDIATE`` transaction that also sets the run's final status — so a crash
-at any moment leaves either the whole run or a ``running`` row the next sweep redoes.
+at any moment leaves either the whole run or a ``running`` row the next sweep redoes. The connection is
+the store's (:meth:`Database.connect <truss_des.db.database.Database.connect>`: its pragmas, its
+``BEGIN IMMEDIATE``, its error messages), with two settings of the merge's own: a longer busy timeout,
+and no per-row foreign-key checks (the rows were checked when the worker's store wrote them).
 
 The copy follows the schema rather than naming its columns: every table whose foreign keys lead
 (directly or through other tables) to ``runs.id`` has those columns rewritten to the new run id, and
@@ -19,10 +25,12 @@ from __future__ import annotations
 import sqlite3
 from pathlib import Path
 
+from truss_des.db.database import Database
+
 RUNS = "runs"
 KEPT_RUN_COLUMNS = ("id", "sweep_id", "run_key")  # set by begin_run in the main database
 SKIPPED_TABLES = ("alembic_version", "sweeps")
-BUSY_TIMEOUT_S = 60.0
+BUSY_TIMEOUT_MS = 60_000  # longer than the store's: a merge waits behind other sweeps' whole runs
 
 
 class MergeError(RuntimeError):
@@ -59,24 +67,26 @@ def run_id_columns(connection: sqlite3.Connection, schema: str = "main") -> dict
     return {table: columns for table, columns in holds.items() if columns}
 
 
-def merge_run(main_db: Path, part: Path, run_id: int) -> int:
-    """Copy the single run stored in ``part`` into ``main_db`` as run ``run_id``; return rows copied."""
-    connection = sqlite3.connect(str(main_db), timeout=BUSY_TIMEOUT_S, isolation_level=None)
-    try:
-        connection.execute("PRAGMA synchronous = NORMAL")  # the store's own policy: WAL, no fsync per commit
-        connection.execute("ATTACH DATABASE ? AS part", (str(part),))
-        connection.execute("BEGIN IMMEDIATE")
-        try:
-            copied = _copy(connection, run_id)
-            connection.execute("COMMIT")
-        except BaseException:
-            if connection.in_transaction:  # an interrupt may land after COMMIT or before BEGIN took effect
-                connection.execute("ROLLBACK")
-            raise
-        connection.execute("DETACH DATABASE part")
+def merge_run(main: Database, part: Path, run_id: int) -> int:
+    """Copy the single run stored in ``part`` into ``main`` (a SQLite file) as run ``run_id``; return rows copied.
+
+    A database or OS error (a full disk, say) rolls the copy back and is raised as a StoreError; the run's
+    row stays ``running``."""
+    with main.connect(doing="storing a run in") as connection:
+        raw = connection.connection.driver_connection  # ATTACH cannot run inside a transaction
+        raw.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+        raw.execute("PRAGMA foreign_keys = OFF")
+        raw.execute("ATTACH DATABASE ? AS part", (str(part),))
+        with connection.begin():  # BEGIN IMMEDIATE; rolled back on any exception, an interruption included
+            copied = _copy(raw, run_id)
+        raw.execute("DETACH DATABASE part")
         return copied
-    finally:
-        connection.close()
+
+
+def runs_in(part: Path) -> int:
+    """How many runs a worker's file holds (0: the worker was stopped before it began its run)."""
+    with Database.of(part).connect(read_only=True, must_exist=True) as connection:
+        return connection.exec_driver_sql("SELECT count(*) FROM runs").scalar_one()
 
 
 def _copy(connection: sqlite3.Connection, run_id: int) -> int:
