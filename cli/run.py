@@ -61,8 +61,11 @@ class _StopSignals:
 def _summary_table(result: RunResult) -> Table:
     summary = result.summary
     table = Table(title="learning run", show_header=False, title_justify="left")
-    table.add_row("converged", "yes" if summary.converged else "no (iteration budget exhausted)")
+    frozen = summary.frozen_at
+    table.add_row("converged", "yes" if summary.converged else "no (iteration budget exhausted)" if frozen is None
+                  else f"no (frozen at iteration {frozen}: every later iteration would repeat it)")
     table.add_row("iterations", str(summary.iterations))
+    table.add_row("frozen at", "—" if frozen is None else f"iteration {frozen} (stopped there)")
     table.add_row("steps of the learned plan", "—" if summary.learned_steps is None else f"{summary.learned_steps:g}")
     table.add_row("fewest steps seen", "—" if summary.best_steps is None else str(summary.best_steps))
     table.add_row("completed iterations", str(summary.completed_iterations))

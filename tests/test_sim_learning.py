@@ -103,10 +103,11 @@ def test_apply_updates_clips_at_one_and_at_zero():
 
 
 def test_apply_updates_without_clipping_leaves_the_unit_interval():
-    """With clipping off, strengths are plain sums and may leave [0, 1]."""
+    """With clipping off, strengths have no ceiling but never fall below the floor (0 by default), so the
+    roulette's weights stay non-negative (issue 12, reading 4)."""
     strengths = [0.9, 0.2]
     apply_updates(strengths, [0, 1], [0.5, -0.5], clip=False)
-    assert strengths == [pytest.approx(1.4), pytest.approx(-0.3)]
+    assert strengths == [pytest.approx(1.4), 0.0]
 
 
 def test_rule_fired_twice_is_updated_sequentially_with_clipping_in_between():

@@ -2,9 +2,10 @@
 
 For any team size, truss, bay capacity, firing mode, method, rule set and learning options, a few
 iterations of :class:`~truss_des.sim.learner.LearningRun` must keep the model's invariants: strengths
-in [0, 1] when clipping is on, time that never goes back, beams placed at most once at a time, fired
-rules that really match the state they fired in, numbered 1..n, and deadlocks only where a wait
-really reached the period. ``World.place``/``unplace`` are wrapped by a spy (the model is not changed).
+in [0, 1] when clipping is on (never below 0 when off), time that never goes back, beams placed at
+most once at a time, fired rules that really match the state they fired in, numbered 1..n, and
+deadlocks only where a wait really reached the period. ``World.place``/``unplace`` are wrapped by a
+spy (the model is not changed).
 """
 
 from __future__ import annotations
@@ -39,7 +40,9 @@ def configurations(draw) -> dict:
             "G": draw(st.floats(0.05, 0.95)),
             "initial_strength": draw(st.floats(0.0, 1.0)),
             "clip": draw(st.booleans()),
-            "zero_strength": draw(st.sampled_from(["uniform", "stay"])),
+            "zero_strength": draw(st.sampled_from(["uniform", "stay", "stay_if_choice"])),
+            "positive_on": draw(st.sampled_from(["complete", "stock_empty"])),
+            "learner": draw(st.sampled_from(["profit-sharing", "none"])),
             "half": draw(st.sampled_from(["floor", "ceil"])),
             "deadlock_scope": draw(st.sampled_from(["all", "waiting"])),
             "sequence": draw(st.sampled_from(["all", "choices"])),
@@ -98,7 +101,7 @@ def iterate(data: dict, iterations: int):
 @given(configurations(), st.integers(1, 3))
 def test_strengths_stay_in_bounds_and_updates_add_up(data, iterations):
     """With clipping on, every strength before and after an update, and every agent's final strength,
-    lies in [0, 1]; without it, after = before + delta; and a rule's next firing starts where its last ended."""
+    lies in [0, 1]; without it, after = max(0, before + delta); and a rule's next firing starts where its last ended."""
     config, run, records, _ = iterate(data, iterations)
     clip = config.learning.clip
     for record in records:
@@ -110,8 +113,9 @@ def test_strengths_stay_in_bounds_and_updates_add_up(data, iterations):
             if clip:
                 assert 0.0 <= fired.strength_before <= 1.0 and 0.0 <= fired.strength_after <= 1.0
                 assert fired.strength_after == min(1.0, max(0.0, fired.strength_before + fired.delta))
-            else:
-                assert math.isclose(fired.strength_after, fired.strength_before + fired.delta, abs_tol=1e-9)
+            else:  # no ceiling, but never below the floor (0 here): roulette weights stay >= 0
+                assert fired.strength_before >= 0.0
+                assert math.isclose(fired.strength_after, max(0.0, fired.strength_before + fired.delta), abs_tol=1e-9)
             key = (fired.hosv, fired.rule_id)
             if key in last:
                 assert fired.strength_before == last[key]

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any, Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -29,6 +29,8 @@ MODEL_REVISION = 3
 
 Method = Literal["a", "b", "c", "d", "e"]
 METHODS: tuple[str, ...] = ("a", "b", "c", "d", "e")
+# extend here (issue 14 adds "q-learning"); LearningRun reads it through truss_des.sim.learner._deltas
+Learner = Literal["profit-sharing", "none"]
 
 
 class ConfigError(ValueError):
@@ -89,12 +91,30 @@ class LearningConfig(_Section):
         0.5, ge=0, le=1, description="Strength of every rule at the start of a run (paper: 0.5). Allowed: 0..1."
     )
     clip: bool = Field(
-        True, description="Clip strengths to [0, 1] after every update (paper: strengths are numbers from 0 to 1)."
+        True, description="Clip strengths to [floor, 1] after every update (paper: strengths are numbers from "
+        "0 to 1); false: no ceiling, but still never below learning.floor, so roulette stays proportional.",
     )
-    zero_strength: Literal["uniform", "stay"] = Field(
+    floor: float = Field(
+        0.0, ge=0, lt=1,
+        description="Strength floor epsilon: no update takes a strength below it, with clipping on or off "
+        "(epsilon > 0: a rule never dies). Allowed: 0 <= floor < 1, and floor <= initial_strength.",
+    )
+    zero_strength: Literal["uniform", "stay", "stay_if_choice"] = Field(
         "uniform",
         description="When every matching rule has strength 0: 'uniform' picks one of them uniformly, "
-        "'stay' makes the HOSV stay without firing.",
+        "'stay' makes the HOSV stay without firing, 'stay_if_choice' stays only when several rules match "
+        "(a single matching rule fires whatever its strength: roulette chooses 'from among plural rules').",
+    )
+    positive_on: Literal["complete", "stock_empty"] = Field(
+        "complete",
+        description="When the positive reward (Eq. 1) is self-generated: 'complete' (the truss is built) or "
+        "'stock_empty' (per HOSV, the first time it is at the JEM and finds no beams left, section 3.2.2).",
+    )
+    learner: Learner = Field(
+        "profit-sharing",
+        description="How strengths learn: 'profit-sharing' (Eq. 1 and the deadlock method of Fig. 3) or "
+        "'none' (untrained play: roulette at the initial strengths, no strength ever changes; "
+        "learning.method, R, G, half, positive_on and the other reinforcement fields are then ignored).",
     )
     half: Literal["floor", "ceil"] = Field(
         "floor",
@@ -115,6 +135,14 @@ class LearningConfig(_Section):
         "none",
         description="What an iteration that hit the step cap reinforces: 'none' or as a 'deadlock'.",
     )
+
+    @model_validator(mode="after")
+    def _floor_below_start(self) -> LearningConfig:
+        """A floor above the initial strength would make the first update jump: refuse it instead."""
+        if self.floor > self.initial_strength:
+            raise ValueError(f"learning.floor ({self.floor}) must not exceed learning.initial_strength "
+                             f"({self.initial_strength}): no strength may start below the floor")
+        return self
 
 
 class RulesConfig(_Section):

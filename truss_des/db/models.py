@@ -123,6 +123,8 @@ class Run(Base):
     deadlocks_c: Mapped[int | None] = mapped_column(Integer)
     deadlocks_other: Mapped[int | None] = mapped_column(Integer)
     step_caps: Mapped[int | None] = mapped_column(Integer)
+    # the iteration at which the run froze (could only repeat itself) and was stopped; NULL if it never did
+    frozen_at: Mapped[int | None] = mapped_column(Integer)
 
 
 class Iteration(Base):

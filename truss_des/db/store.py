@@ -64,7 +64,7 @@ from truss_des.sim.records import IterationRecord, RunSummary
 
 SUMMARY_COLUMNS = ("converged", "iterations", "convergence_iteration", "learned_steps", "best_steps",
                    "completed_iterations", "deadlocks", "deadlocks_a", "deadlocks_b", "deadlocks_c",
-                   "deadlocks_other", "step_caps")
+                   "deadlocks_other", "step_caps", "frozen_at")
 
 
 def _now() -> datetime:
@@ -123,7 +123,7 @@ def summary_columns(summary: RunSummary) -> dict[str, Any]:
         "best_steps": summary.best_steps, "completed_iterations": summary.completed_iterations,
         "deadlocks": sum(kinds.values()), "deadlocks_a": kinds.get("a", 0), "deadlocks_b": kinds.get("b", 0),
         "deadlocks_c": kinds.get("c", 0), "deadlocks_other": kinds.get("other", 0),
-        "step_caps": summary.step_caps,
+        "step_caps": summary.step_caps, "frozen_at": summary.frozen_at,
     }
 
 

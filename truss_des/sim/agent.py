@@ -17,7 +17,8 @@ _BUFFER = 4096
 class Agent:
     """Rule strengths plus roulette selection over a precomputed state -> matching-rules table."""
 
-    __slots__ = ("id", "rule_set", "table", "actions", "strengths", "initial", "_rng", "_draws", "_next", "zero_uniform")
+    __slots__ = ("id", "rule_set", "table", "actions", "strengths", "initial", "_rng", "_draws", "_next", "zero_uniform",
+                 "single_fires_at_zero", "draws")
 
     def __init__(self, hosv_id: int, rule_set: RuleSet, initial_strength: float, rng: np.random.Generator,
                  zero_strength: str = "uniform") -> None:
@@ -30,7 +31,11 @@ class Agent:
         self._rng = rng
         self._draws: list[float] = []
         self._next = 0
+        # learning.zero_strength: a real choice all at 0 picks uniformly ('uniform') or stays; a single
+        # matching rule at 0 fires unless 'stay' (section 2.1: roulette chooses "from among plural rules")
         self.zero_uniform = zero_strength == "uniform"
+        self.single_fires_at_zero = zero_strength != "stay"
+        self.draws = 0  # U[0, 1) draws consumed so far: a run with none in an iteration may be frozen
 
     def _uniform(self) -> float:
         """One U[0, 1) draw from this agent's own generator (drawn in blocks for speed; same stream)."""
@@ -39,6 +44,7 @@ class Agent:
             self._next = 0
         value = self._draws[self._next]
         self._next += 1
+        self.draws += 1
         return value
 
     def choose(self, state: int) -> int | None:
@@ -48,7 +54,7 @@ class Agent:
             return None
         if len(candidates) == 1:
             rule = candidates[0]
-            return rule if self.strengths[rule] > 0.0 or self.zero_uniform else None
+            return rule if self.strengths[rule] > 0.0 or self.single_fires_at_zero else None
         strengths = self.strengths
         total = 0.0
         for rule in candidates:

@@ -260,7 +260,7 @@ class Hosv:
         end = world.end
         agent = self.agent
         choose, decide, record = agent.choose, self.decide, self.trace.extend
-        table, strengths, zero_uniform = agent.table, agent.strengths, agent.zero_uniform
+        table, strengths, single_at_zero = agent.table, agent.strengths, agent.single_fires_at_zero
         actions = self.actions
         cell_bay, bays = world.cell_bay, world.bays
         beam_fixed, vertex_connected = world.beam_fixed, world.vertex_connected
@@ -293,7 +293,7 @@ class Hosv:
                 connected = 0
             state = ((self.previous_action * 4 + location) * 2 + (world.stock > 0)) * 2 + connected
             candidates = table[state]
-            if len(candidates) == 1 and (zero_uniform or strengths[candidates[0]] > 0.0):
+            if len(candidates) == 1 and (single_at_zero or strengths[candidates[0]] > 0.0):
                 rule = candidates[0]  # Agent.choose's first case, written out: most states have one rule
             else:
                 rule = choose(state)

@@ -16,22 +16,30 @@ import time
 from collections import Counter, deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 
 import numpy as np
 import simpy
 
-from truss_des.config import Config
+from truss_des.config import Config, ConfigError
 from truss_des.sim import deadlock as deadlocks
 from truss_des.sim.agent import Agent
 from truss_des.sim.hosv import FIRING_FIELDS, Hosv
-from truss_des.sim.learning import apply_updates, completion_deltas, deadlock_deltas
+from truss_des.sim.learning import (
+    apply_updates,
+    completion_deltas,
+    deadlock_deltas,
+    first_sighting,
+    stock_empty_deltas,
+)
 from truss_des.sim.records import FIRED_FIELDS, IterationRecord, Outcome, RuleRecord, RunSummary
 from truss_des.sim.rules import RuleSet, load_rule_set
 from truss_des.sim.truss import Truss
 from truss_des.sim.world import World
 
 _STATES = [(p, loc, rem, con) for p in range(4) for loc in range(4) for rem in range(2) for con in range(2)]
+# the sensed states "at the JEM, no beams remain" (learning.positive_on = "stock_empty")
+_EMPTY_AT_JEM = frozenset(k for k, (_, loc, rem, _) in enumerate(_STATES) if loc == 0 and rem == 0)
 
 
 def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> list[Agent]:
@@ -39,10 +47,17 @@ def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> 
     default = load_rule_set(config.rules.rule_set)
     overrides = {i: load_rule_set(spec) for i, spec in config.rules.per_hosv.items()}
     overrides.update(rule_sets or {})
+    learning = config.learning
+    sets = [overrides.get(i, default) for i in range(config.hosv)]
+    for i, rule_set in enumerate(sets):  # a strength given in a rule file below learning.floor
+        low = min(rule_set.initial_strengths(learning.initial_strength))
+        if low < learning.floor:
+            raise ConfigError(f"rule set {rule_set.name} of HOSV {i} starts a rule at strength {low}, below "
+                              f"learning.floor = {learning.floor}: no strength may start below the floor")
     streams = np.random.SeedSequence(config.seed).spawn(config.hosv)
     return [
-        Agent(i, overrides.get(i, default), config.learning.initial_strength,
-              np.random.Generator(np.random.PCG64(streams[i])), config.learning.zero_strength)
+        Agent(i, sets[i], learning.initial_strength, np.random.Generator(np.random.PCG64(streams[i])),
+              learning.zero_strength)
         for i in range(config.hosv)
     ]
 
@@ -119,18 +134,44 @@ def _untangle(env: simpy.Environment, world: World, processes: list[simpy.Proces
 
 
 def _deltas(config: Config, episode: Episode, hosv: Hosv) -> list[float]:
-    """One delta per fired rule of ``hosv``: the reinforced sequence, spread back over all firings."""
-    if config.learning.sequence == "all":
-        return _sequence_deltas(config, episode, hosv, hosv.fired_count)
+    """One delta per fired rule of ``hosv``: the reinforced sequence, spread back over all firings.
+
+    With ``learning.positive_on = "stock_empty"`` an HOSV that sensed the JEM empty has two sequences:
+    the firings before that moment (Eq. 1) and the firings from it on (how the iteration ended, with no
+    second positive reward); see :func:`stock_empty_deltas`.
+    """
+    learning = config.learning
+    if learning.learner == "none":  # untrained play: every firing is stored with delta 0
+        return [0.0] * hosv.fired_count
+    moment = None
+    if learning.positive_on == "stock_empty":
+        moment = first_sighting(hosv.trace[1::FIRING_FIELDS], _EMPTY_AT_JEM)
+    if moment is None:
+        if learning.sequence == "all":
+            return _sequence_deltas(config, episode, hosv, hosv.fired_count)
+        return _over_choices(hosv, 0, hosv.fired_count, lambda n: _sequence_deltas(config, episode, hosv, n))
+    rest = partial(_sequence_deltas, config, episode, hosv, rewarded=True)
+    if learning.sequence == "all":
+        return stock_empty_deltas(moment, learning.R, rest(hosv.fired_count - moment))
+    before = _over_choices(hosv, 0, moment, lambda n: completion_deltas(n, learning.R))
+    return before + _over_choices(hosv, moment, hosv.fired_count, rest)
+
+
+def _over_choices(hosv: Hosv, start: int, stop: int, formula) -> list[float]:
+    """``learning.sequence = "choices"``: firings start..stop-1 where several rules matched form the
+    sequence i = 1..n that ``formula(n)`` reinforces; the other firings get 0."""
     table = hosv.agent.table
-    chosen = [k for k, state in enumerate(hosv.trace[1::FIRING_FIELDS]) if len(table[state]) > 1]
-    deltas = [0.0] * hosv.fired_count
-    for k, delta in zip(chosen, _sequence_deltas(config, episode, hosv, len(chosen))):
+    states = hosv.trace[1 + start * FIRING_FIELDS:stop * FIRING_FIELDS:FIRING_FIELDS]
+    chosen = [k for k, state in enumerate(states) if len(table[state]) > 1]
+    deltas = [0.0] * (stop - start)
+    for k, delta in zip(chosen, formula(len(chosen))):
         deltas[k] = delta
     return deltas
 
 
-def _sequence_deltas(config: Config, episode: Episode, hosv: Hosv, n: int) -> list[float]:
+def _sequence_deltas(config: Config, episode: Episode, hosv: Hosv, n: int, rewarded: bool = False) -> list[float]:
+    """The deltas of a sequence of ``n`` firings by how the iteration ended; ``rewarded``: the HOSV got its
+    positive reward already (``positive_on = "stock_empty"``), so a completion adds nothing."""
     learning = config.learning
     outcome = episode.outcome
     if outcome is Outcome.STEP_CAP:
@@ -138,7 +179,7 @@ def _sequence_deltas(config: Config, episode: Episode, hosv: Hosv, n: int) -> li
             return [0.0] * n
         outcome = Outcome.DEADLOCK
     if outcome is Outcome.COMPLETE:
-        return completion_deltas(n, learning.R)
+        return [0.0] * n if rewarded else completion_deltas(n, learning.R)
     if learning.deadlock_scope == "waiting" and episode.deadlock is not None:
         wait = episode.deadlock.waits[hosv.id]
         if wait.waiting_for is None:
@@ -161,7 +202,7 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
     appended, all without a Python call per firing.
     """
     columns: tuple[list, ...] = tuple([] for _ in FIRED_FIELDS)
-    clip = config.learning.clip
+    clip, floor = config.learning.clip, config.learning.floor
     for hosv in episode.hosvs:
         trace = hosv.trace
         if not trace:
@@ -170,7 +211,7 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
         hosv_deltas = _deltas(config, episode, hosv)
         hosv_times, states, hosv_rules, hosv_actions, hosv_performed, hosv_positions = (
             trace[k::FIRING_FIELDS] for k in range(FIRING_FIELDS))
-        hosv_before, hosv_after = zip(*apply_updates(hosv.agent.strengths, hosv_rules, hosv_deltas, clip))
+        hosv_before, hosv_after = zip(*apply_updates(hosv.agent.strengths, hosv_rules, hosv_deltas, clip, floor))
         if None in hosv_rules:  # a firing without a rule received nothing
             hosv_deltas = [0.0 if rule is None else delta for rule, delta in zip(hosv_rules, hosv_deltas)]
         state_fields = zip(*map(_STATES.__getitem__, states))  # previous action, location, remain, connected
@@ -227,18 +268,24 @@ class LearningRun:
         self.best_steps: int | None = None
         self.iterations = 0
         self.converged_at: int | None = None
+        self.frozen_at: int | None = None
         self.started = time.perf_counter()
 
     def __iter__(self) -> Iterator[IterationRecord]:
         budget = self.config.convergence.max_iterations
-        while self.converged_at is None and self.iterations < budget:
+        while self.converged_at is None and self.frozen_at is None and self.iterations < budget:
             yield self.step()
 
     def step(self) -> IterationRecord:
-        """Run and reinforce one iteration."""
+        """Run and reinforce one iteration; note the run as frozen when it can only repeat it (:meth:`_frozen`)."""
         self.iterations += 1
-        episode = simulate(self.config, self.truss, self.agents, self.count_events)
+        agents = self.agents
+        draws = [agent.draws for agent in agents]
+        strengths = [agent.strengths[:] for agent in agents]
+        episode = simulate(self.config, self.truss, agents, self.count_events)
         fired_columns = reinforce(self.config, episode)
+        if self.frozen_at is None and self._frozen(episode.outcome, draws, strengths):
+            self.frozen_at = self.iterations
         if episode.outcome is Outcome.COMPLETE:
             self.completed += 1
             self.best_steps = episode.steps if self.best_steps is None else min(self.best_steps, episode.steps)
@@ -254,6 +301,19 @@ class LearningRun:
             vertices_connected=episode.vertices_connected, simpy_events=episode.events,
         )
 
+    def _frozen(self, outcome: Outcome, draws: list[int], strengths: list[list[float]]) -> bool:
+        """Whether the iteration just run will repeat identically forever: the run is frozen.
+
+        An iteration is a function of the agents' strengths and generator states alone (the world is
+        rebuilt from the JEM). One that drew no random number from any HOSV's generator (every firing
+        had a single candidate or was absorbed) and left every strength as it was leaves both
+        unchanged, so the next iteration is this one again, and so on. A completed one is left to the
+        convergence test (identical completions converge).
+        """
+        return (outcome is not Outcome.COMPLETE
+                and all(agent.draws == before for agent, before in zip(self.agents, draws))
+                and all(agent.strengths == before for agent, before in zip(self.agents, strengths)))
+
     def rules(self) -> tuple[RuleRecord, ...]:
         return tuple(
             RuleRecord(agent.id, rule_id, rule.condition_text, rule.action, agent.initial[rule_id],
@@ -267,7 +327,7 @@ class LearningRun:
             converged=converged, iterations=self.iterations, convergence_iteration=self.converged_at,
             learned_steps=self.convergence.steps if converged else None, best_steps=self.best_steps,
             completed_iterations=self.completed, deadlocks_by_kind=dict(sorted(self.kinds.items())),
-            step_caps=self.step_caps, rules=self.rules(),
+            step_caps=self.step_caps, rules=self.rules(), frozen_at=self.frozen_at,
         )
 
 

@@ -41,21 +41,43 @@ def deadlock_deltas(method: str, n: int, R: float, G: float, half: str = "floor"
     raise ValueError(f"unknown deadlock method {method!r}; allowed: {', '.join(DEADLOCK_METHODS)}")
 
 
-def clipped(value: float, clip: bool) -> float:
-    """Strengths are numbers from 0 to 1 (section 2.1) when clipping is on."""
-    if not clip:
-        return value
-    return 0.0 if value < 0.0 else 1.0 if value > 1.0 else value
+def stock_empty_deltas(rewarded: int, R: float, remainder: Sequence[float]) -> list[float]:
+    """§3.2.2's self-generated positive reward ("when HOSVs can no longer find new beams at the JEM").
+
+    The HOSV's first ``rewarded`` firings — all it fired before the moment it sensed the JEM empty —
+    get Eq. 1 with n = ``rewarded`` (+R each). The firings from that moment on form a new sequence
+    (its i = 1 is the firing made on that sensing) whose deltas, ``remainder``, the caller computes from
+    how the iteration ended for it (nothing more on completion: its positive reward came already).
+    """
+    return completion_deltas(rewarded, R) + list(remainder)
+
+
+def first_sighting(states: Sequence[int], wanted: frozenset[int]) -> int | None:
+    """The 0-based index of the first firing whose sensed state is in ``wanted``, or None."""
+    for index, state in enumerate(states):
+        if state in wanted:
+            return index
+    return None
+
+
+def clipped(value: float, clip: bool, floor: float = 0.0) -> float:
+    """Strengths are numbers from 0 to 1 (section 2.1) when clipping is on, [floor, 1] with a floor;
+    with clipping off there is no ceiling, but never a value below the floor (roulette needs weights >= 0)."""
+    if value < floor:
+        return floor
+    return 1.0 if clip and value > 1.0 else value
 
 
 def apply_updates(
-    strengths: list[float], rule_ids: Sequence[int | None], deltas: Sequence[float], clip: bool
+    strengths: list[float], rule_ids: Sequence[int | None], deltas: Sequence[float], clip: bool,
+    floor: float = 0.0,
 ) -> list[tuple[float, float]]:
     """Add ``deltas[k]`` to the strength of ``rule_ids[k]`` in fired order, in place.
 
     Returns (strength before, strength after) per fired rule. Updates are sequential so a rule that
     fired several times is updated once per firing, each firing seeing the previous one's result.
-    A firing with no rule (``None``: nothing matched) changes nothing.
+    A firing with no rule (``None``: nothing matched) changes nothing. No result falls below
+    ``floor`` (learning.floor, with clipping on or off); ``clip`` adds the ceiling 1.
     """
     result = []
     append = result.append
@@ -65,8 +87,11 @@ def apply_updates(
             continue
         before = strengths[rule_id]
         after = before + delta
-        if clip:  # clipped(), written out: this runs once per fired rule
-            after = 0.0 if after < 0.0 else 1.0 if after > 1.0 else after
+        # clipped(), written out: this runs once per fired rule
+        if after < floor:
+            after = floor
+        elif clip and after > 1.0:
+            after = 1.0
         strengths[rule_id] = after
         append((before, after))
     return result

@@ -14,7 +14,7 @@ Codes follow the paper (section 3.4):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import Enum
 from functools import partial
 from typing import NamedTuple
@@ -176,3 +176,13 @@ class RunSummary:
     deadlocks_by_kind: dict[str, int] = field(default_factory=dict)
     step_caps: int = 0
     rules: tuple[RuleRecord, ...] = ()
+    # the iteration after which the run could only repeat itself (no random draw, no strength change,
+    # not completed): the learning loop stopped there; None when it never froze
+    frozen_at: int | None = None
+
+    def __repr__(self) -> str:
+        """The dataclass repr, naming ``frozen_at`` only when it is set: a run that never froze reads (and
+        hashes, in ``benchmarks/trace_digest.py``) exactly as it did before the field existed."""
+        shown = ", ".join(f"{f.name}={getattr(self, f.name)!r}" for f in fields(self)
+                          if f.name != "frozen_at" or self.frozen_at is not None)
+        return f"{type(self).__qualname__}({shown})"
