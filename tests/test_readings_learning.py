@@ -332,3 +332,37 @@ def test_each_new_field_at_its_default_runs_as_if_it_were_left_out(field, defaul
     assert [(r.outcome, r.steps, r.fired_columns, r.deadlock) for r in left_out[0]] == [
         (r.outcome, r.steps, r.fired_columns, r.deadlock) for r in with_default[0]]
     assert left_out[1] == with_default[1]
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_migration_0003_goes_down_to_0002_and_up_again(tmp_path, request, backend):
+    """0003 adds runs.frozen_at and shows it in run_summary; its downgrade restores 0002's table and view
+    with the rows kept, and upgrading again gives NULL (a run stored before 0003 has no frozen_at)."""
+    from alembic import command
+    from db_support import pg_schema_url
+    from sqlalchemy import create_engine, inspect, text
+
+    from truss_des.db import migrate
+
+    if backend == "sqlite":
+        url = f"sqlite:///{tmp_path / 'm.db'}"
+    else:
+        schemas = pg_schema_url()
+        url = next(schemas)
+        request.addfinalizer(lambda: next(schemas, None))
+    rules = tmp_path / "builder.toml"
+    rules.write_text(BUILDER_FILE)
+    with open_store(url) as store:
+        execute(build_config({**FROZEN, "rules": {"rule_set": str(rules)}}), store)
+    engine = create_engine(url)
+    try:
+        with engine.connect() as connection:
+            assert connection.execute(text("SELECT frozen_at FROM run_summary")).scalar_one() == 2
+            command.downgrade(migrate.alembic_config(connection), "0002")
+            connection.commit()
+            assert "frozen_at" not in {c["name"] for c in inspect(connection).get_columns("runs")}
+            assert connection.execute(text("SELECT iterations, stored_iterations FROM run_summary")).one() == (2, 2)
+            migrate.upgrade(connection, "0003")
+            assert connection.execute(text("SELECT frozen_at, iterations FROM run_summary")).one() == (None, 2)
+    finally:
+        engine.dispose()

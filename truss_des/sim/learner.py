@@ -149,7 +149,7 @@ def _deltas(config: Config, episode: Episode, hosv: Hosv) -> list[float]:
     if moment is None:
         if learning.sequence == "all":
             return _sequence_deltas(config, episode, hosv, hosv.fired_count)
-        return _over_choices(hosv, 0, hosv.fired_count, lambda n: _sequence_deltas(config, episode, hosv, n))
+        return _over_choices(hosv, 0, hosv.fired_count, partial(_sequence_deltas, config, episode, hosv))
     rest = partial(_sequence_deltas, config, episode, hosv, rewarded=True)
     if learning.sequence == "all":
         return stock_empty_deltas(moment, learning.R, rest(hosv.fired_count - moment))
