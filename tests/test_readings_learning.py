@@ -130,6 +130,14 @@ def test_stay_if_choice_in_a_run_fires_the_lone_rule_and_absorbs_the_choice(run_
     assert episode.hosvs[1].agent.draws == 0
 
 
+def test_audit_roulette_follows_stay_if_choice():
+    """`truss-des audit`'s probabilities: a lone rule at 0 fires (1.0), two rules at 0 stay (0, 0)."""
+    from truss_des.audit.explain import roulette
+
+    assert roulette([0.0], "stay_if_choice") == [1.0] and roulette([0.0], "stay") == [0.0]
+    assert roulette([0.0, 0.0], "stay_if_choice") == [0.0, 0.0]
+
+
 # --- 4. strength floor, honest roulette without clipping ------------------------------------------
 
 

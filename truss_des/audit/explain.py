@@ -317,8 +317,8 @@ def roulette(strengths: Sequence[float], zero_strength: str = "uniform") -> list
     total = sum(strengths)
     if total > 0:
         return [s / total for s in strengths]
-    if zero_strength == "uniform" and strengths:
-        return [1.0 / len(strengths)] * len(strengths)
+    if strengths and (zero_strength == "uniform" or zero_strength == "stay_if_choice" and len(strengths) == 1):
+        return [1.0 / len(strengths)] * len(strengths)  # stay_if_choice: a lone rule fires whatever its strength
     return [0.0] * len(strengths)
 
 

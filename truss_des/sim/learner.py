@@ -2,8 +2,9 @@
 
 An iteration (section 3.3) starts with every HOSV and every beam at the JEM and ends at completion,
 at the first deadlock, or at the step cap. Afterwards each HOSV reinforces its own fired sequence:
-Eq. 1 on completion, the configured method of Fig. 3 on deadlock. The next iteration starts again
-from the JEM with the learned strengths.
+Eq. 1 on completion, the configured method of Fig. 3 on deadlock (or a reading of issue 12:
+``learning.positive_on``, ``learning.learner``; docs/model.md). The next iteration starts again
+from the JEM with the learned strengths, unless the run froze (:meth:`LearningRun._frozen`).
 
 A run is a function of its configuration: every HOSV's generator is spawned from the run's seed
 through ``numpy.random.SeedSequence``, SimPy orders simultaneous events by (time, priority, id),
