@@ -143,7 +143,9 @@ def test_time_order_and_matching_of_every_fired_rule(data, iterations):
             for fired in trace:
                 state = fired.state.as_tuple()
                 if fired.rule_id is None:
-                    assert config.learning.zero_strength == "stay" or not any(r.matches(state) for r in rules)
+                    matching = sum(1 for r in rules if r.matches(state))  # absorbed (all at 0), or nothing matched
+                    zero = config.learning.zero_strength
+                    assert not matching or zero == "stay" or zero == "stay_if_choice" and matching > 1
                     continue
                 rule = rules[fired.rule_id]
                 assert rule.matches(state), f"rule {rule.condition_text} fired in state {state}"
