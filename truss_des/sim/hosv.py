@@ -284,7 +284,7 @@ class Hosv:
         env, world = self.env, self.world
         agent = self.agent
         choose, decide, record, sense = agent.choose, self.decide, self.trace.extend, self.sense
-        only, strengths, zero_uniform = agent.only, agent.strengths, agent.zero_uniform
+        only, strengths, single_at_zero = agent.only, agent.strengths, agent.single_fires_at_zero
         actions = self.actions
         cell_bay, bays = world.cell_bay, world.bays
         # one DecisionPhase and one Step, scheduled again and again (see sim/events.py),
@@ -311,7 +311,7 @@ class Hosv:
             position = self.position
             state = sense()
             rule = only[state]  # Agent.choose's first case, written out: most states have one rule
-            if rule is None or not (zero_uniform or strengths[rule] > 0.0):
+            if rule is None or not (single_at_zero or strengths[rule] > 0.0):
                 rule = choose(state)
             action = 0 if rule is None else actions[rule]
             performed = decide(action) if action else True

@@ -12,7 +12,7 @@ plain ints. :class:`Outcome` and :class:`DeadlockKind` live there too and are re
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import partial
 from typing import Any, NamedTuple
 
@@ -165,12 +165,22 @@ class RunSummary:
     deadlocks_by_kind: dict[str, int] = field(default_factory=dict)
     step_caps: int = 0
     rules: tuple[RuleRecord, ...] = ()
+    # the iteration after which the run could only repeat itself (no random draw, no strength change,
+    # not completed): the learning loop stopped there; None when it never froze
+    frozen_at: int | None = None
+
+    def __repr__(self) -> str:
+        """The dataclass repr, naming ``frozen_at`` only when it is set: a run that never froze reads (and
+        hashes, in ``benchmarks/trace_digest.py``) exactly as it did before the field existed."""
+        shown = ", ".join(f"{f.name}={getattr(self, f.name)!r}" for f in fields(self)
+                          if f.name != "frozen_at" or self.frozen_at is not None)
+        return f"{type(self).__qualname__}({shown})"
 
 
 # the summary a finished run stores in its own columns of the ``runs`` table, in this order
 SUMMARY_COLUMNS: tuple[str, ...] = ("converged", "iterations", "convergence_iteration", "learned_steps",
                                     "best_steps", "completed_iterations", "deadlocks", *DEADLOCK_KIND_COLUMNS,
-                                    "step_caps")
+                                    "step_caps", "frozen_at")
 
 
 def summary_columns(summary: RunSummary) -> dict[str, Any]:
@@ -184,4 +194,5 @@ def summary_columns(summary: RunSummary) -> dict[str, Any]:
     }
     values.update((column, kinds.get(kind, 0)) for column, kind in zip(DEADLOCK_KIND_COLUMNS, DEADLOCK_KINDS))
     values["step_caps"] = summary.step_caps
+    values["frozen_at"] = summary.frozen_at
     return values
