@@ -164,7 +164,7 @@ def test_floor_in_a_run_keeps_the_stay_rule_alive(run_once, team):
 def test_without_clipping_strengths_have_no_ceiling_and_never_go_negative(team):
     """clip = false: a completion adds R above 1, deadlock penalties stop at 0 (the floor), every agent
     strength stays >= 0 over a whole default run."""
-    coop = LearningRun(build_config({"hosv": 3, **ONE_TRIANGLE, "learning": {"clip": False},
+    coop = LearningRun(build_config({"hosv": 3, **ONE_TRIANGLE, "learning": {"clip": False, "floor": 0.0},
                                      "convergence": {"max_iterations": 2}}),
                        rule_sets=team("builder", "builder", "connector"))
     records = list(coop)
@@ -172,14 +172,14 @@ def test_without_clipping_strengths_have_no_ceiling_and_never_go_negative(team):
     # H0 per iteration (t0-t7): bring x2 (rule 0), continue x3 (rule 1), go back x2 (3), continue back x1 (4);
     # +1 per firing, two iterations, no ceiling: 0.5 + 4, 0.5 + 6, -, 0.5 + 4, 0.5 + 2, - (rules 2, 5 unused)
     assert coop.agents[0].strengths == [4.5, 6.5, 0.5, 4.5, 2.5, 0.5]
-    _, summary = learn(build_config({"hosv": 5, "seed": 1, "learning": {"clip": False, "method": "a"},
+    _, summary = learn(build_config({"hosv": 5, "seed": 1, "learning": {"clip": False, "floor": 0.0, "method": "a"},
                                      "convergence": {"max_iterations": 15}}))
     assert summary.deadlocks_by_kind and min(r.final_strength for r in summary.rules) == 0.0
 
 
 def test_roulette_without_clipping_is_proportional_to_strength(rule_set):
     """Strengths 3 and 1 (possible only without a ceiling): a draw u picks rule 0 iff u * 4 < 3."""
-    config = build_config({"hosv": 1, "learning": {"clip": False}})
+    config = build_config({"hosv": 1, "learning": {"clip": False, "floor": 0.0}})
     agent: Agent = make_agents(config, {0: rule_set("two", [("# 0 1 #", 1), ("# 0 1 #", 2)])})[0]
     agent.strengths[:] = [3.0, 1.0]
     agent._draws, agent._next = [0.0, 0.7499, 0.7501, 0.9999], 0
@@ -313,6 +313,7 @@ def test_run_command_shows_where_a_run_froze(tmp_path):
     ({"zero_strength": "plural"}, "learning.zero_strength"),
     ({"learner": "q-learning"}, "learning.learner"),
     ({"floor": -0.1}, "learning.floor"),
+    ({"clip": False}, "learning.clip = false needs learning.floor"),
     ({"floor": 1.0}, "learning.floor"),
     ({"floor": "0.1"}, "learning.floor"),
     ({"floor": 0.3, "initial_strength": 0.2}, "learning.floor (0.3) must not exceed learning.initial_strength"),
@@ -330,7 +331,7 @@ def test_a_rule_file_strength_below_the_floor_is_refused(rule_set):
 
 
 @pytest.mark.parametrize(("field", "default"), [("positive_on", "complete"), ("zero_strength", "uniform"),
-                                                ("floor", 0.0), ("learner", "profit-sharing")])
+                                                ("floor", None), ("learner", "profit-sharing")])
 def test_each_new_field_at_its_default_runs_as_if_it_were_left_out(field, default):
     """Same records, same summary (final strengths included), same fingerprint."""
     base = {"hosv": 5, "seed": 2, "convergence": {"max_iterations": 12}}

@@ -41,7 +41,8 @@ def configurations(draw) -> dict:
             "R": draw(st.floats(0.05, 3.0)),
             "G": draw(st.floats(0.05, 0.95)),
             "initial_strength": draw(st.floats(0.0, 1.0)),
-            "clip": draw(st.booleans()),
+            "clip": (clip := draw(st.booleans())),
+            "floor": 0.0 if not clip else draw(st.none() | st.just(0.0)),
             "zero_strength": draw(st.sampled_from(["uniform", "stay", "stay_if_choice"])),
             "positive_on": draw(st.sampled_from(["complete", "stock_empty"])),
             "learner": draw(st.sampled_from(["profit-sharing", "none"])),
@@ -211,7 +212,7 @@ def test_the_placement_spy_sees_the_model_place_beams(form):
 BUG_NEGATIVE_PATIENCE = {
     "hosv": 2, "seed": 5744, "truss": {"triangles": 1},
     "space": {"jem_distance": 1, "bay_spacing": 1, "bay_capacity": 1},
-    "learning": {"method": "a", "initial_strength": 0.0, "clip": False},
+    "learning": {"method": "a", "initial_strength": 0.0, "clip": False, "floor": 0.0},
     "rules": {"firing": "decision_point", "rule_set": "complete"},
     "iteration": {"deadlock_period": 1, "max_steps": 10},
 }
@@ -231,7 +232,7 @@ def test_decision_point_wait_past_the_period_does_not_crash(form):
 BUG_WAIT_ENDED_AT_DETECTION = {
     "hosv": 3, "seed": 36, "truss": {"triangles": 1},
     "space": {"jem_distance": 1, "bay_spacing": 1, "bay_capacity": 3},
-    "learning": {"method": "a", "initial_strength": 0.0, "clip": False},
+    "learning": {"method": "a", "initial_strength": 0.0, "clip": False, "floor": 0.0},
     "rules": {"firing": "every_step", "rule_set": "complete"},
     "iteration": {"deadlock_period": 1, "max_steps": 10},
 }

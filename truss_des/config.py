@@ -97,12 +97,13 @@ class LearningConfig(_Section):
     )
     clip: bool = Field(
         True, description="Clip strengths to [floor, 1] after every update (paper: strengths are numbers from "
-        "0 to 1); false: no ceiling, but still never below learning.floor, so roulette stays proportional.",
+        "0 to 1); false: no ceiling, and then learning.floor must be set (strengths never go below it, so "
+        "roulette stays proportional).",
     )
-    floor: float = Field(
-        0.0, ge=0, lt=1,
-        description="Strength floor epsilon: no update takes a strength below it, with clipping on or off "
-        "(epsilon > 0: a rule never dies). Allowed: 0 <= floor < 1, and floor <= initial_strength.",
+    floor: Optional[float] = Field(
+        None, ge=0, lt=1,
+        description="Strength floor epsilon: no update takes a strength below it (epsilon > 0: a rule never dies). "
+        "Unset = 0 with clipping on; required with clip = false. Allowed: 0 <= floor < 1, floor <= initial_strength.",
     )
     zero_strength: Literal["uniform", "stay", "stay_if_choice"] = Field(
         "uniform",
@@ -141,10 +142,23 @@ class LearningConfig(_Section):
         description="What an iteration that hit the step cap reinforces: 'none' or as a 'deadlock'.",
     )
 
+    @property
+    def strength_floor(self) -> float:
+        """The lowest strength an update may leave: ``floor``, or 0 when it is unset (clipping on)."""
+        return 0.0 if self.floor is None else self.floor
+
     @model_validator(mode="after")
     def _floor_below_start(self) -> LearningConfig:
-        """A floor above the initial strength would make the first update jump: refuse it instead."""
-        if self.floor > self.initial_strength:
+        """A floor above the initial strength would make the first update jump: refuse it instead.
+
+        Without clipping and without a floor, penalties drive strengths below 0 and roulette selection
+        (weights proportional to strength) is undefined; revision 3 summed the negative weights as they
+        were. Rather than give those configurations a new meaning under the same fingerprint, they are
+        refused: set a floor (0.0 keeps strengths non-negative with no ceiling)."""
+        if not self.clip and self.floor is None:
+            raise ValueError("learning.clip = false needs learning.floor (for example 0.0): without a ceiling "
+                             "or a floor, strengths go negative and roulette selection is undefined")
+        if self.strength_floor > self.initial_strength:
             raise ValueError(f"learning.floor ({self.floor}) must not exceed learning.initial_strength "
                              f"({self.initial_strength}): no strength may start below the floor")
         return self

@@ -55,9 +55,9 @@ def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> 
     sets = [overrides.get(i, default) for i in range(config.hosv)]
     for i, rule_set in enumerate(sets):  # a strength given in a rule file below learning.floor
         low = min(rule_set.initial_strengths(learning.initial_strength))
-        if low < learning.floor:
+        if low < learning.strength_floor:
             raise ConfigError(f"rule set {rule_set.name} of HOSV {i} starts a rule at strength {low}, below "
-                              f"learning.floor = {learning.floor}: no strength may start below the floor")
+                              f"learning.floor = {learning.strength_floor}: no strength may start below the floor")
     streams = np.random.SeedSequence(config.seed).spawn(config.hosv)
     return [
         Agent(i, sets[i], learning.initial_strength, np.random.Generator(np.random.PCG64(streams[i])),
@@ -216,7 +216,7 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
     appended, all without a Python call per firing.
     """
     columns: tuple[list, ...] = tuple([] for _ in FIRED_FIELDS)
-    clip, floor = config.learning.clip, config.learning.floor
+    clip, floor = config.learning.clip, config.learning.strength_floor
     for hosv in episode.hosvs:
         trace = hosv.trace
         if not trace:
