@@ -7,6 +7,10 @@ fixed iteration budget, and hashes every iteration record (outcome, steps, every
 with its strengths before and after, the deadlock snapshot with its waits, counts) and every run
 summary (the final strengths included). Floats are hashed by ``repr``, which is exact.
 
+A deadlock is hashed as the ``repr`` its record had before ``DeadlockRecord.subkind`` was added
+(:func:`deadlock_repr`): the sub-kind is a classification of the snapshot, not part of the dynamics,
+so adding it leaves the digest of every trace as it was.
+
 Compare the printed digest before and after a change; ``--each`` prints one digest per configuration
 to find which one moved.
 
@@ -40,13 +44,23 @@ def configurations(iterations: int) -> list[tuple[str, list[str]]]:
     return cases
 
 
+def deadlock_repr(deadlock) -> str:
+    """``repr`` of a deadlock record without its ``subkind`` field (the fields the digest has always hashed)."""
+    if deadlock is None:
+        return "None"
+    return (f"DeadlockRecord(time={deadlock.time!r}, kind={deadlock.kind!r}, detected_by={deadlock.detected_by!r}, "
+            f"reason={deadlock.reason!r}, waits={deadlock.waits!r})")
+
+
 def digest_of(sets: list[str], seed: int) -> str:
     config = load_config(sets=sets + [f"seed={seed}"])
     records, summary = learn(config)
     h = hashlib.sha256()
     for record in records:
-        h.update(repr((record.number, record.outcome, record.steps, record.fired_columns, record.deadlock,
-                       record.beams_placed, record.vertices_connected)).encode())
+        # the repr of the tuple (number, outcome, ..., vertices_connected), the deadlock as it was before subkind
+        parts = (record.number, record.outcome, record.steps, record.fired_columns)
+        tail = (record.beams_placed, record.vertices_connected)
+        h.update(("(" + ", ".join([*map(repr, parts), deadlock_repr(record.deadlock), *map(repr, tail)]) + ")").encode())
     h.update(repr(summary).encode())
     return h.hexdigest()
 

@@ -11,6 +11,12 @@ wait-for graph) — and classified:
 
 (a) and (b) are checked first: they describe the whole team, and a blocked HOSV inside them is a
 consequence, not the cause.
+
+The kind is the literal Fig. 7 reading and is never changed (stored results and the trace digest
+depend on it). :func:`subclassify` adds a finer :class:`DeadlockSubkind` that explains what the
+kind leaves open: which of the passage-wait patterns a (c) is, and, for ``other``, why the wait
+that expired was not served — measured at 5 to 10 HOSVs, it leaves almost nothing unexplained
+(docs/model.md, "Deadlock sub-kinds").
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from truss_des.sim.hosv import BUILD, CONNECT, RETURN
-from truss_des.sim.records import DeadlockKind, DeadlockRecord, HosvWait
+from truss_des.sim.records import DeadlockKind, DeadlockRecord, DeadlockSubkind, HosvWait
 
 if TYPE_CHECKING:
     from truss_des.sim.hosv import Hosv
@@ -116,7 +122,81 @@ def classify(waits: Sequence[HosvWait]) -> tuple[DeadlockKind, str]:
     return DeadlockKind.OTHER, detail or "no HOSV is waiting"
 
 
+def _passage_cycle(blocked: dict[int, HosvWait]) -> bool:
+    """Whether the passage waits wait on each other in a cycle (following ``blocked_by`` among blocked HOSVs)."""
+    state: dict[int, int] = {}  # 1 on the current path, 2 done
+
+    def visit(hosv: int) -> bool:
+        state[hosv] = 1
+        for other in blocked[hosv].blocked_by:
+            if other in blocked and (state.get(other) == 1 or (other not in state and visit(other))):
+                return True
+        state[hosv] = 2
+        return False
+
+    return any(hosv not in state and visit(hosv) for hosv in blocked)
+
+
+def _served_late(wait: HosvWait, waits: Sequence[HosvWait]) -> DeadlockSubkind:
+    """Why the wait that expired (at a location) was not served: nobody is coming, or somebody is, too late."""
+    if wait.waiting_for == "connection":
+        vertex = wait.target  # "vertex k"
+        connector = next((w for w in waits if w.task == f"connect {vertex}"), None)
+        if connector is None:
+            return DeadlockSubkind.NO_CONNECTOR
+        if connector.waiting_for != "beams":  # still on its way to the vertex
+            return DeadlockSubkind.LATE_ARRIVAL
+        wait = connector
+    if wait.waiting_for == "beams" and wait.target.startswith("beams"):
+        # blocked_by of a connector: the HOSVs that claim (are bringing) one of its missing beams
+        return DeadlockSubkind.LATE_ARRIVAL if wait.blocked_by else DeadlockSubkind.NO_BEAM_COMING
+    return DeadlockSubkind.UNEXPLAINED
+
+
+def subclassify(waits: Sequence[HosvWait], kind: DeadlockKind, detected_by: int) -> DeadlockSubkind:
+    """The :class:`DeadlockSubkind` of a snapshot already classified as ``kind``.
+
+    (a) and (b) have one sub-kind each. A (c) is a ``jam`` when the passage waits form a cycle (HOSVs
+    leaving a full bay face HOSVs entering it), else it is named after the HOSVs that fill the bays at
+    the ends of the passage waits: ``waiting_bay`` if one of them waits at its location, ``idle_bay``
+    if none does. An ``other`` with every HOSV but one at or heading to a connecting location and the
+    last one holding a beam is ``b_one_holder``; any other ``other`` is named after the wait that
+    expired (``detected_by``): is nobody coming (``no_connector``, ``no_beam_coming``), or is what it
+    needs on its way but late (``late_arrival``)?
+    """
+    if kind is DeadlockKind.ALL_HOLD:
+        return DeadlockSubkind.ALL_HOLD
+    if kind is DeadlockKind.ALL_CONNECT:
+        return DeadlockSubkind.ALL_CONNECT
+    if kind is DeadlockKind.BLOCKED:
+        blocked = {w.hosv: w for w in waits if w.waiting_for == "passage"}
+        if _passage_cycle(blocked):
+            return DeadlockSubkind.JAM
+        by_id = {w.hosv: w for w in waits}
+        seen, frontier, occupants = set(blocked), list(blocked), set()
+        while frontier:  # follow the passage waits to the HOSVs that are not blocked themselves
+            for other in blocked[frontier.pop()].blocked_by:
+                if other in blocked and other not in seen:
+                    seen.add(other)
+                    frontier.append(other)
+                elif other not in blocked:
+                    occupants.add(other)
+        working = any(by_id[o].waiting_for in ("connection", "beams") for o in occupants)
+        return DeadlockSubkind.WAITING_BAY if working else DeadlockSubkind.IDLE_BAY
+    holders = [w for w in waits if w.holding is not None]
+    connectors = [w for w in waits if w.task and w.task.startswith("connect")]
+    if (len(waits) > 1 and len(holders) == 1 and holders[0].waiting_for == "connection"
+            and len(connectors) == len(waits) - 1):
+        return DeadlockSubkind.ONE_HOLDER
+    expired = next((w for w in waits if w.hosv == detected_by), None)
+    if expired is None or expired.waiting_for is None:
+        return DeadlockSubkind.UNEXPLAINED
+    return _served_late(expired, waits)
+
+
 def record(world: World, hosvs: Sequence[Hosv]) -> DeadlockRecord:
     waits = tuple(snapshot(h) for h in hosvs)
     kind, reason = classify(waits)
-    return DeadlockRecord(time=int(world.env.now), kind=kind, detected_by=world.deadlock_by.id, reason=reason, waits=waits)
+    detected_by = world.deadlock_by.id
+    return DeadlockRecord(time=int(world.env.now), kind=kind, detected_by=detected_by, reason=reason, waits=waits,
+                          subkind=subclassify(waits, kind, detected_by))

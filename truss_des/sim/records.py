@@ -37,6 +37,55 @@ class DeadlockKind(str, Enum):
     OTHER = "other"
 
 
+class DeadlockSubkind(str, Enum):
+    """What happened, one step finer than :class:`DeadlockKind`: a short stable code per pattern.
+
+    Each sub-kind belongs to one kind (:data:`SUBKIND_KIND`); ``docs/model.md`` describes each one and
+    the measurements behind the list. The codes are stored (``deadlocks.subkind``), so never rename one.
+    """
+
+    ALL_HOLD = "all_hold"  # (a) every HOSV holds a beam
+    ALL_CONNECT = "all_connect"  # (b) every HOSV is at or heading to a connecting location
+    JAM = "jam"  # (c) HOSVs blocked in passage wait for bays full of HOSVs that are blocked themselves
+    WAITING_BAY = "waiting_bay"  # (c) blocked by a bay full of HOSVs waiting at their locations (Fig. 7c)
+    IDLE_BAY = "idle_bay"  # (c) blocked by a bay full of HOSVs that wait for nothing
+    ONE_HOLDER = "b_one_holder"  # other: (b) but for one HOSV holding a beam that cannot be connected
+    LATE_ARRIVAL = "late_arrival"  # other: what the expired wait needs is on its way, but not within the period
+    NO_BEAM_COMING = "no_beam_coming"  # other: nobody brings the beams a connector waits for
+    NO_CONNECTOR = "no_connector"  # other: a holder waits for a vertex no HOSV is at or heading to
+    UNEXPLAINED = "unexplained"  # none of the above
+
+
+SUBKIND_KIND: dict[DeadlockSubkind, DeadlockKind] = {
+    DeadlockSubkind.ALL_HOLD: DeadlockKind.ALL_HOLD,
+    DeadlockSubkind.ALL_CONNECT: DeadlockKind.ALL_CONNECT,
+    DeadlockSubkind.JAM: DeadlockKind.BLOCKED,
+    DeadlockSubkind.WAITING_BAY: DeadlockKind.BLOCKED,
+    DeadlockSubkind.IDLE_BAY: DeadlockKind.BLOCKED,
+    DeadlockSubkind.ONE_HOLDER: DeadlockKind.OTHER,
+    DeadlockSubkind.LATE_ARRIVAL: DeadlockKind.OTHER,
+    DeadlockSubkind.NO_BEAM_COMING: DeadlockKind.OTHER,
+    DeadlockSubkind.NO_CONNECTOR: DeadlockKind.OTHER,
+    DeadlockSubkind.UNEXPLAINED: DeadlockKind.OTHER,
+}
+
+SUBKIND_TEXT: dict[DeadlockSubkind, str] = {
+    DeadlockSubkind.ALL_HOLD: "every HOSV holds a beam, so none is free to connect (Fig. 7a)",
+    DeadlockSubkind.ALL_CONNECT: "every HOSV is at or heading to a connecting location, so none brings a beam (Fig. 7b)",
+    DeadlockSubkind.JAM: "HOSVs blocked in passage wait for bays full of HOSVs that are blocked themselves "
+    "(e.g. HOSVs going home and HOSVs going out, face to face)",
+    DeadlockSubkind.WAITING_BAY: "an HOSV cannot pass a bay full of HOSVs waiting at their locations (Fig. 7c)",
+    DeadlockSubkind.IDLE_BAY: "an HOSV cannot pass a bay full of HOSVs that wait for nothing",
+    DeadlockSubkind.ONE_HOLDER: "all HOSVs but one are at or heading to connecting locations; the remaining one "
+    "holds a beam that cannot be connected, because nobody brings the other beams (Fig. 7b with one stranded holder)",
+    DeadlockSubkind.LATE_ARRIVAL: "what the expired wait needs (its beams, or its vertex's connector) is on its way, "
+    "but did not arrive within the deadlock period",
+    DeadlockSubkind.NO_BEAM_COMING: "a connector waits for beams nobody is bringing",
+    DeadlockSubkind.NO_CONNECTOR: "a holder waits for a connecting location no HOSV is at or heading to",
+    DeadlockSubkind.UNEXPLAINED: "none of the named patterns",
+}
+
+
 @dataclass(frozen=True, slots=True)
 class LocalState:
     """What an HOSV's detector reports: the condition part a rule is matched against."""
@@ -126,6 +175,9 @@ class DeadlockRecord:
     detected_by: int  # the HOSV whose wait expired
     reason: str  # one sentence with the evidence
     waits: tuple[HosvWait, ...]
+    # the finer pattern (deadlock.subclassify); added after kind and reason, which it leaves unchanged.
+    # benchmarks/trace_digest.py hashes the fields above only, so the digest of older traces holds.
+    subkind: DeadlockSubkind | None = None
 
 
 @dataclass(frozen=True, slots=True)
