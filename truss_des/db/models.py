@@ -191,6 +191,8 @@ class Deadlock(Base):
     kind: Mapped[str] = mapped_column(String(8))
     detected_by: Mapped[int] = mapped_column(SmallInteger)
     reason: Mapped[str] = mapped_column(Text)
+    # the finer pattern (truss_des.sim.records.DeadlockSubkind); NULL for deadlocks stored before it existed
+    subkind: Mapped[str | None] = mapped_column(String(16))
 
 
 class DeadlockWait(Base):

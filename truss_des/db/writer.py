@@ -29,7 +29,7 @@ FIRED_COLUMNS = ("run_id", "iteration", "hosv", "order_i", "sim_time", "previous
                  "strength_before", "delta", "strength_after")
 ITERATION_COLUMNS = ("run_id", "number", "outcome", "steps", "fired_count", "deadlock_kind", "beams_placed",
                      "vertices_connected", "simpy_events")
-DEADLOCK_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason")
+DEADLOCK_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason", "subkind")
 WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", "holding", "task",
                 "waiting_for", "target", "since", "blocked_by")
 
@@ -56,7 +56,9 @@ def deadlock_rows(run_id: int, record: IterationRecord) -> tuple[list[tuple], li
     deadlock = record.deadlock
     if deadlock is None:
         return [], []
-    head = [(run_id, record.number, deadlock.time, deadlock.kind.value, deadlock.detected_by, deadlock.reason)]
+    subkind = deadlock.subkind.value if deadlock.subkind is not None else None
+    head = [(run_id, record.number, deadlock.time, deadlock.kind.value, deadlock.detected_by, deadlock.reason,
+             subkind)]
     waits = [
         (run_id, record.number, w.hosv, w.position, w.location, w.place, w.holding, w.task, w.waiting_for,
          w.target, w.since, ",".join(map(str, w.blocked_by)) or None)
