@@ -54,7 +54,8 @@ def test_json_output_has_the_documented_shape(db):
                                 "zero_strength"}
     assert set(data["iteration"]) == {"number", "outcome", "steps", "fired_count", "beams_placed",
                                       "vertices_connected"}
-    assert set(data["verdict"]) == {"kind", "title", "reason", "recorded_reason", "time", "detected_by", "consistent"}
+    assert set(data["verdict"]) == {"kind", "title", "reason", "recorded_reason", "time", "detected_by", "consistent",
+                                    "subkind", "subkind_text", "subkind_recorded"}
     assert set(data["wait_for"]) == {"nodes", "edges", "cycles", "cycles_truncated"}
     assert set(data["wait_for"]["nodes"][0]) == {"hosv", "place", "position", "location", "holding", "task",
                                                  "waiting_for", "target", "since", "waited", "blocked_by", "in_cycle"}
@@ -84,7 +85,7 @@ def test_listing_a_run_gives_its_deadlocks_and_the_distribution_of_kinds(db):
     assert data["distribution"] == {"c": 2} and data["outcomes"] == {"deadlock": 2}
     assert [(d["iteration"], d["time"], d["kind"], d["involved"]) for d in data["deadlocks"]] == [
         (1, 6, "c", [0, 1, 2]), (2, 6, "c", [0, 1, 2])]
-    assert set(data["deadlocks"][0]) == {"iteration", "time", "kind", "detected_by", "involved", "reason"}
+    assert set(data["deadlocks"][0]) == {"iteration", "time", "kind", "detected_by", "involved", "reason", "subkind"}
 
 
 def test_kind_filter_and_last(db):

@@ -48,8 +48,8 @@ from truss_des.audit.model import (
     WaitGraph,
     WaitNode,
 )
-from truss_des.sim.deadlock import classify
-from truss_des.sim.records import HosvWait
+from truss_des.sim.deadlock import classify, subclassify
+from truss_des.sim.records import SUBKIND_TEXT, DeadlockKind, DeadlockSubkind, HosvWait
 from truss_des.sim.rules import parse_condition
 
 KINDS = ("a", "b", "c", "other")
@@ -104,7 +104,8 @@ def list_deadlocks(target: str | Path | URL, run_id: int, kind: str | None = Non
     for number, hosv in waits:
         involved[number].append(hosv)
     rows = tuple(DeadlockSummary(iteration=h.iteration, time=h.time, kind=h.kind, detected_by=h.detected_by,
-                                 involved=tuple(involved.get(h.iteration, ())), reason=h.reason) for h in heads)
+                                 involved=tuple(involved.get(h.iteration, ())), reason=h.reason,
+                                 subkind=h.subkind) for h in heads)
     return DeadlockList(run=run, kind_filter=kind, deadlocks=rows, distribution=counts.by_kind,
                         outcomes=counts.by_outcome)
 
@@ -169,10 +170,17 @@ def hosv_ids(ids: Sequence[int]) -> str:
 
 
 def verdict(head: Any, waits: Sequence[Any]) -> Verdict:
-    recomputed, _ = classify([_as_wait(w) for w in waits])
+    rebuilt = [_as_wait(w) for w in waits]
+    recomputed, _ = classify(rebuilt)
+    subkind, recorded = head.subkind, head.subkind is not None
+    if subkind is None and head.kind in DeadlockKind._value2member_map_:
+        # stored before schema revision 0004: the stored waits hold all that subclassify reads
+        subkind = subclassify(rebuilt, DeadlockKind(head.kind), head.detected_by).value
+    text = SUBKIND_TEXT.get(DeadlockSubkind(subkind)) if subkind in DeadlockSubkind._value2member_map_ else None
     return Verdict(kind=head.kind, title=KIND_TITLES.get(head.kind, head.kind), reason=reason(head.kind, waits),
                    recorded_reason=head.reason, time=head.time, detected_by=head.detected_by,
-                   consistent=recomputed.value == head.kind)
+                   consistent=recomputed.value == head.kind, subkind=subkind, subkind_text=text,
+                   subkind_recorded=recorded)
 
 
 def reason(kind: str, waits: Sequence[Any]) -> str:

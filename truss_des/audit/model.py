@@ -80,6 +80,11 @@ class Verdict:
     time: int
     detected_by: int
     consistent: bool
+    # the finer pattern (DeadlockSubkind code) and what it means; stored since schema revision 0004,
+    # derived from the stored waits for older deadlocks (subkind_recorded False then)
+    subkind: str | None = None
+    subkind_text: str | None = None
+    subkind_recorded: bool = False
 
 
 @dataclass(frozen=True)
@@ -243,6 +248,7 @@ class DeadlockSummary:
     detected_by: int
     involved: tuple[int, ...]  # HOSVs waiting for something at detection
     reason: str
+    subkind: str | None = None  # as stored (NULL for deadlocks stored before schema revision 0004)
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,11 @@ def _header(audit: Audit) -> Text:
 def _verdict(audit: Audit) -> Panel:
     v = audit.verdict
     body = Text(v.reason)
+    if v.subkind is not None:
+        body.append(f"\nsub-kind {v.subkind}" + ("" if v.subkind_recorded else " (derived from the stored waits)"),
+                    style="bold")
+        if v.subkind_text:
+            body.append(f": {v.subkind_text}")
     if not v.consistent:
         body.append("\nwarning: re-classifying the stored waits gives another kind than the stored one",
                     style="bold yellow")
@@ -167,9 +172,10 @@ def render_list(listing: DeadlockList) -> RenderableType:
         kinds.add_row(KIND_TITLES[kind], str(count), f"{count / total:.0%}" if total else "—")
     shown = f" of kind {listing.kind_filter}" if listing.kind_filter else ""
     rows = Table(title=f"{len(listing.deadlocks)} deadlocks{shown}", title_justify="left", title_style="bold")
-    for name in ("iteration", "step", "kind", "detected by", "HOSVs waiting", "reason"):
+    for name in ("iteration", "step", "kind", "sub-kind", "detected by", "HOSVs waiting", "reason"):
         rows.add_column(name, justify="right" if name in ("iteration", "step", "detected by") else "left")
     for d in listing.deadlocks:
-        rows.add_row(str(d.iteration), str(d.time), d.kind, str(d.detected_by), hosv_ids(d.involved), d.reason)
+        rows.add_row(str(d.iteration), str(d.time), d.kind, d.subkind or "—", str(d.detected_by),
+                     hosv_ids(d.involved), d.reason)
     hint = Text(f"audit one with: truss-des audit --run {run.id} --iteration N (or --last)", style="dim")
     return Group(header, kinds, rows if listing.deadlocks else Text(f"no deadlocks{shown} in this run"), hint)
