@@ -7,6 +7,8 @@ into the output directory:
 * ``fig9.png`` / ``fig9.svg`` — the paper's Fig. 9;
 * ``learning_curves.png`` / ``.svg`` — steps and deadlock rate per iteration, per method and team size;
 * ``summary.csv`` / ``summary.md`` — one row per method x HOSVs;
+* ``deadlock_subkinds.csv`` — deadlocks per method x HOSVs x kind x sub-kind (also the last section of
+  ``summary.md``);
 * ``claims.md`` / ``claims.csv`` — each claim of sections 4.2 and 5.1 with its verdict and reason;
 * ``sweep.json`` — the sweep as stored (spec, root seed) and the configuration every run shares.
 
@@ -31,14 +33,16 @@ from truss_des.report import figures
 from truss_des.report.summary import (
     ReportError,
     Selection,
+    deadlock_subkinds,
     load_selection,
     post_hoc_convergence,
+    subkinds_markdown,
     summarize,
     summary_markdown,
 )
 
 FILES = ("fig9.png", "fig9.svg", "learning_curves.png", "learning_curves.svg", "summary.csv", "summary.md",
-         "claims.md", "claims.csv", "sweep.json")
+         "deadlock_subkinds.csv", "claims.md", "claims.csv", "sweep.json")
 # configuration fields worth naming in the tables' header (everything is in sweep.json)
 HEADLINE_FIELDS = ("learning.R", "learning.G", "learning.sequence", "rules.firing", "rules.rule_set",
                    "iteration.deadlock_period", "space.bay_capacity", "convergence.window",
@@ -150,8 +154,12 @@ def write_report(url: str | Path | URL, out: str | Path, *, sweep_id: int | None
         files += figures.save(figures.learning_curves(data, curve_window), out / "learning_curves")
         table.to_csv(out / "summary.csv", index=False, float_format="%.6g", lineterminator="\n")
         files.append(out / "summary.csv")
+        subkinds = deadlock_subkinds(url, selection)
         files.append(_write_text(out / "summary.md", f"# Summary per method × HOSVs\n\n{context}\n\n"
-                                 f"{summary_markdown(table)}"))
+                                 f"{summary_markdown(table)}\n## Deadlocks by kind and sub-kind\n\n"
+                                 f"{subkinds_markdown(subkinds)}"))
+        subkinds.to_csv(out / "deadlock_subkinds.csv", index=False, float_format="%.6g", lineterminator="\n")
+        files.append(out / "deadlock_subkinds.csv")
         files.append(_write_text(out / "claims.md", claim_checks.claims_markdown(results, context)))
         claim_checks.claims_frame(results).to_csv(out / "claims.csv", index=False, lineterminator="\n")
         files.append(out / "claims.csv")

@@ -262,6 +262,39 @@ def summarize(runs: pd.DataFrame | Selection) -> pd.DataFrame:
     return table.reset_index(drop=True)
 
 
+SUBKIND_COLUMNS = ("method", "hosv", "kind", "subkind", "deadlocks", "share", "runs")
+
+
+def deadlock_subkinds(url: str | Path | URL, selection: Selection) -> pd.DataFrame:
+    """Deadlocks per method x HOSVs x kind x sub-kind, with the share of the cell's deadlocks.
+
+    A separate table (``deadlock_subkinds.csv``) so that ``summary.csv`` keeps its columns. Deadlocks
+    stored before schema revision 0004 have no sub-kind and are counted as ``unrecorded``
+    (``truss-des audit`` derives it for one deadlock from its stored waits).
+    """
+    ids = [int(i) for i in selection.runs["id"]]
+    deadlocks = loaders.load_deadlocks(url, run_id=ids)[["run_id", "kind", "subkind"]]
+    cells = selection.runs[["id", "method", "hosv"]].rename(columns={"id": "run_id"})
+    data = deadlocks.merge(cells, on="run_id")
+    if data.empty:
+        return pd.DataFrame(columns=list(SUBKIND_COLUMNS))
+    data["subkind"] = data["subkind"].fillna("unrecorded")
+    table = (data.groupby(["method", "hosv", "kind", "subkind"], sort=True)
+             .agg(deadlocks=("run_id", "size"), runs=("run_id", "nunique")).reset_index())
+    totals = table.groupby(["method", "hosv"])["deadlocks"].transform("sum")
+    table["share"] = (table["deadlocks"] / totals).round(4)
+    table["hosv"] = table["hosv"].astype(int)
+    return table[list(SUBKIND_COLUMNS)].sort_values(["method", "hosv", "kind", "subkind"]).reset_index(drop=True)
+
+
+def subkinds_markdown(table: pd.DataFrame) -> str:
+    """The sub-kind table as Markdown (one row per method x HOSVs x kind x sub-kind)."""
+    lines = ["| method | HOSVs | kind | sub-kind | deadlocks | share |", "|---|---:|---|---|---:|---:|"]
+    for r in table.itertuples():
+        lines.append(f"| {r.method} | {r.hosv} | {r.kind} | {r.subkind} | {r.deadlocks} | {r.share:.1%} |")
+    return "\n".join(lines) + "\n"
+
+
 def summary_markdown(table: pd.DataFrame) -> str:
     """The summary as a Markdown table people can read (mean ± std; — where nothing converged)."""
     header = ("| method | HOSVs | converged | steps after learning | iterations until learning | "
