@@ -78,6 +78,6 @@ def run_once() -> Callable[[dict[str, Any], dict[int, RuleSet]], Episode]:
 
     def run(data: dict[str, Any], rule_sets: dict[int, RuleSet]) -> Episode:
         config: Config = build_config(data)
-        return simulate(config, Truss(config.truss.triangles), make_agents(config, rule_sets))
+        return simulate(config, Truss(config.truss.triangles, config.truss.geometry), make_agents(config, rule_sets))
 
     return run

@@ -31,6 +31,15 @@ Method = Literal["a", "b", "c", "d", "e"]
 METHODS: tuple[str, ...] = ("a", "b", "c", "d", "e")
 
 
+# Fields added after a configuration's results may already be stored, with the default that computes
+# exactly what the configuration computed before the field existed: at that default they are left out
+# of the fingerprint, so a stored run or a half-done sweep keeps its fingerprint (and is reused) when a
+# new reading is added. Any other value is fingerprinted as usual.
+FINGERPRINT_NEUTRAL_DEFAULTS: tuple[tuple[str, str, Any], ...] = (
+    ("truss", "geometry", "warren"),
+)
+
+
 class ConfigError(ValueError):
     """A configuration that cannot be used; the message says what was wrong and what is allowed."""
 
@@ -56,8 +65,13 @@ class TrussConfig(_Section):
 
     triangles: int = Field(
         6, ge=1, le=50,
-        description="Triangles of the Warren truss; beams = 2*triangles+1, vertices = triangles+2 "
-        "(paper: 13 beams = 6 triangles). Allowed: 1..50.",
+        description="Size of the truss: beams = 2*triangles+1 in both geometries (paper: 13 beams = 6 triangles); "
+        "vertices (connecting locations) = triangles+2 (warren) or 2*triangles (chain). Allowed: 1..50.",
+    )
+    geometry: Literal["warren", "chain"] = Field(
+        "warren",
+        description="'warren': triangles in a row, a vertex connects once all its 2-4 beams are in place; 'chain': "
+        "the beams end to end, two beams at each joint (Fig. 6 read as 'two bring two beams, a third connects').",
     )
 
 
@@ -186,9 +200,15 @@ class Config(_Section):
         return self.learning.method
 
     @property
+    def bay_count(self) -> int:
+        """Bays along the corridor, one per connecting location (see truss_des/sim/truss.py)."""
+        t = self.truss.triangles
+        return 2 * t if self.truss.geometry == "chain" else t + 2
+
+    @property
     def farthest_cell(self) -> int:
         """Steps from the JEM to the last bay of the truss."""
-        return self.space.jem_distance + (self.truss.triangles + 1) * self.space.bay_spacing
+        return self.space.jem_distance + (self.bay_count - 1) * self.space.bay_spacing
 
     @property
     def deadlock_period(self) -> int:
@@ -212,7 +232,11 @@ class Config(_Section):
     def fingerprint(self) -> str:
         """A stable hash of every field, the model revision and the content of any rule file:
         equal fingerprints run identically (an edited rule file is a different run)."""
-        payload = {"model_revision": MODEL_REVISION, "config": self.to_dict(), "rule_files": self._rule_files()}
+        config = self.to_dict()
+        for section, name, default in FINGERPRINT_NEUTRAL_DEFAULTS:
+            if config[section].get(name) == default:
+                del config[section][name]
+        payload = {"model_revision": MODEL_REVISION, "config": config, "rule_files": self._rule_files()}
         canonical = json.dumps(payload, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 

@@ -217,7 +217,7 @@ class LearningRun:
     def __init__(self, config: Config, rule_sets: dict[int, RuleSet] | None = None,
                  count_events: bool = False) -> None:
         self.config = config
-        self.truss = Truss(config.truss.triangles)
+        self.truss = Truss(config.truss.triangles, config.truss.geometry)
         self.agents = make_agents(config, rule_sets)
         self.count_events = count_events
         self.convergence = Convergence(config.convergence.window, config.convergence.tolerance)
