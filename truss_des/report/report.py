@@ -44,7 +44,7 @@ from truss_des.report.summary import (
 FILES = ("fig9.png", "fig9.svg", "learning_curves.png", "learning_curves.svg", "summary.csv", "summary.md",
          "deadlock_subkinds.csv", "claims.md", "claims.csv", "sweep.json")
 # configuration fields worth naming in the tables' header (everything is in sweep.json)
-HEADLINE_FIELDS = ("learning.R", "learning.G", "learning.sequence", "rules.firing", "rules.rule_set",
+HEADLINE_FIELDS = ("truss.geometry", "learning.R", "learning.G", "learning.sequence", "rules.firing", "rules.rule_set",
                    "iteration.deadlock_period", "space.bay_capacity", "convergence.window",
                    "convergence.tolerance", "convergence.max_iterations")
 
@@ -102,6 +102,8 @@ def context_text(selection: Selection) -> str:
         value = selection.base.get(key)
         if key == "iteration.deadlock_period" and value is None:
             value = f"unset → {', '.join(map(str, period))}"
+        if key == "truss.geometry" and value is None:
+            value = "warren"  # runs stored before the field existed
         shown.append(f"`{key} = {value}`")
     lines.append("Configuration: " + ", ".join(shown) + ".")
     if "censored" in runs:
