@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from truss_des.db import migrate
+
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ("pyproject.toml", "README.md", "truss_des", "cli", "migrations")
 
@@ -60,6 +62,6 @@ def test_wheel_installed_in_a_fresh_venv_runs_db_upgrade(tmp_path):
     assert all(Path(p).is_relative_to(env_dir) for p in located), located
     db = work / "fresh.db"
     done = _run(str(env_dir / "bin" / "truss-des"), "db", "upgrade", "--db", str(db), cwd=work)
-    assert "to 0002" in done.stdout
+    assert f"to {migrate.head()}" in done.stdout  # the newest revision, shipped inside the wheel
     current = _run(str(env_dir / "bin" / "truss-des"), "db", "current", "--db", str(db), cwd=work)
     assert "current" in current.stdout
