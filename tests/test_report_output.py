@@ -72,6 +72,22 @@ def test_summary_csv_has_one_row_per_method_and_team_size_with_the_stored_number
             r.iterations_total - r.completed_iterations)
 
 
+def test_deadlock_subkinds_csv_splits_every_deadlock_of_each_kind(report_dir):
+    """deadlock_subkinds.csv adds up to summary.csv's deadlocks by kind, each sub-kind under its own kind."""
+    from truss_des.sim.records import SUBKIND_KIND, DeadlockSubkind
+
+    table = pd.read_csv(report_dir / "summary.csv")
+    subkinds = pd.read_csv(report_dir / "deadlock_subkinds.csv")
+    assert list(subkinds.columns) == ["method", "hosv", "kind", "subkind", "deadlocks", "share", "runs"]
+    assert all(SUBKIND_KIND[DeadlockSubkind(s)].value == k for k, s in zip(subkinds["kind"], subkinds["subkind"]))
+    for r in table.itertuples():
+        cell = subkinds[(subkinds["method"] == r.method) & (subkinds["hosv"] == r.hosv)]
+        for kind in ("a", "b", "c", "other"):
+            assert cell.loc[cell["kind"] == kind, "deadlocks"].sum() == getattr(r, f"deadlocks_{kind}")
+        assert cell["share"].sum() == pytest.approx(1, abs=1e-3) or cell.empty
+    assert "## Deadlocks by kind and sub-kind" in (report_dir / "summary.md").read_text()
+
+
 def test_claims_md_gives_a_verdict_for_each_claim(report_dir):
     text = (report_dir / "claims.md").read_text()
     claims = pd.read_csv(report_dir / "claims.csv")
