@@ -90,6 +90,6 @@ def run_once(form: str) -> Callable[[dict[str, Any], dict[int, RuleSet]], Episod
 
     def run(data: dict[str, Any], rule_sets: dict[int, RuleSet]) -> Episode:
         config: Config = build_config(data)
-        return simulate(config, Truss(config.truss.triangles), make_agents(config, rule_sets), form=form)
+        return simulate(config, Truss(config.truss.triangles, config.truss.geometry), make_agents(config, rule_sets), form=form)
 
     return run

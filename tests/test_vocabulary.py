@@ -69,8 +69,10 @@ def test_the_run_summary_columns_are_the_tables():
 def test_one_fingerprint_for_configurations_and_sweeps():
     assert store.fingerprint is config_module.fingerprint
     config = Config()
-    assert config.fingerprint() == config_module.fingerprint(
-        {"model_revision": config_module.MODEL_REVISION, "config": config.to_dict(), "rule_files": {}})
+    assert config.fingerprint() == config_module.fingerprint(config.identity())
+    neutral = {name for _, name, _ in config_module.FINGERPRINT_NEUTRAL_DEFAULTS}
+    shown = {name for section in config.identity()["config"].values() if isinstance(section, dict) for name in section}
+    assert not neutral & shown  # at their neutral defaults, the fields added since revision 3 are left out
 
 
 def test_post_hoc_convergence_is_the_simulations_own():

@@ -288,7 +288,7 @@ class LearningRun:
             raise ValueError(f"form {form!r}: expected one of {', '.join(reference.FORMS)}")
         self.config = config
         self.form = form
-        self.truss = Truss(config.truss.triangles)
+        self.truss = Truss(config.truss.triangles, config.truss.geometry)
         self.agents = make_agents(config, rule_sets)
         self.count_events = count_events
         self.convergence = Convergence(config.convergence.window, config.convergence.tolerance)

@@ -7,7 +7,7 @@ the outcome, and the wait-for snapshot of a deadlock — is here, as plain froze
 
 Codes follow the paper (section 3.4) and are spelled once, in :mod:`truss_des.vocabulary`
 (:class:`~truss_des.vocabulary.Action`, :class:`~truss_des.vocabulary.Location`); records hold them as
-plain ints. :class:`Outcome` and :class:`DeadlockKind` live there too and are re-exported here.
+plain ints. :class:`Outcome`, :class:`DeadlockKind` and :class:`DeadlockSubkind` live there too and are re-exported here.
 """
 
 from __future__ import annotations
@@ -16,9 +16,17 @@ from dataclasses import dataclass, field, fields
 from functools import partial
 from typing import Any, NamedTuple
 
-from truss_des.vocabulary import DEADLOCK_KIND_COLUMNS, DEADLOCK_KINDS, DeadlockKind, Outcome
+from truss_des.vocabulary import (
+    DEADLOCK_KIND_COLUMNS,
+    DEADLOCK_KINDS,
+    SUBKIND_KIND,
+    SUBKIND_TEXT,
+    DeadlockKind,
+    DeadlockSubkind,
+    Outcome,
+)
 
-__all__ = ["DeadlockKind", "DeadlockRecord", "FIRED_COLUMNS", "FIRED_FIELDS", "FiredRule", "HosvWait",
+__all__ = ["DeadlockKind", "DeadlockRecord", "DeadlockSubkind", "SUBKIND_KIND", "SUBKIND_TEXT", "FIRED_COLUMNS", "FIRED_FIELDS", "FiredRule", "HosvWait",
            "IterationRecord", "LocalState", "Outcome", "RuleRecord", "RunSummary", "SUMMARY_COLUMNS",
            "fired_rules", "summary_columns"]
 
@@ -115,6 +123,9 @@ class DeadlockRecord:
     detected_by: int  # the HOSV whose wait expired
     reason: str  # one sentence with the evidence
     waits: tuple[HosvWait, ...]
+    # the finer pattern (deadlock.subclassify); added after kind and reason, which it leaves unchanged.
+    # benchmarks/trace_digest.py hashes the fields above only, so the digest of older traces holds.
+    subkind: DeadlockSubkind | None = None
 
 
 @dataclass(frozen=True, slots=True)
