@@ -139,11 +139,11 @@ def _result_text(outcome) -> str:
 def _print_plan(plan: Plan) -> None:
     table = Table(title=f"sweep {plan.spec.name!r}: {len(plan.runs)} runs, {len(plan.reused)} stored, "
                         f"{len(plan.todo)} to compute", title_justify="left")
-    for column in ("#", "run key", *plan.spec.grid, "replicate", "seed", "status"):
+    for column in ("#", "run key", *plan.spec.fields, "replicate", "seed", "status"):
         table.add_column(column)
     for run in plan.runs:
         status = "stored" if run.key in plan.stored else "to compute"
-        table.add_row(str(run.index), run.key, *(str(v) for v in run.point.values()), str(run.replicate),
+        table.add_row(str(run.index), run.key, *(str(v) for v in run.values(plan.spec.fields)), str(run.replicate),
                       str(run.config.seed), status)
     console.print(table)
 
@@ -157,7 +157,7 @@ def _print_report(report: SweepReport, rows: dict[str, dict[str, Any]]) -> None:
         highlight=False)
     table = Table(title="results: runs complete, converged, and means over converged replicates",
                   title_justify="left")
-    for dotted in plan.spec.grid:
+    for dotted in plan.spec.fields:
         table.add_column(dotted.rsplit(".", 1)[-1], justify="right")  # 'method', not 'learning.method'
     for column in ("runs", "converged", "iterations to converge", "learned steps", "fewest steps"):
         table.add_column(column, justify="right")

@@ -15,6 +15,24 @@ laid over one base configuration. The file format is a run configuration plus fo
     "learning.method" = ["c", "d", "e"]
     hosv = [5, 6, 7]
 
+A grid axis can also take *combinations* of fields: each ``[[grid.cases]]`` table is a small grid of
+its own (field → list of values, the product of its lists), and the cases together are one axis whose
+values are the union of their points, crossed with the ``[grid]`` entries. A field a case does not
+name keeps its base value in that case. This is how a study crosses some fields with only some
+others — untrained play with none of the learning methods, say — without running the useless
+combinations::
+
+    [grid]
+    hosv = [5, 7, 10]
+    [[grid.cases]]                      # trained: every method x both sequences
+    "learning.method" = ["a", "b", "c", "d", "e"]
+    "learning.sequence" = ["all", "choices"]
+    [[grid.cases]]                      # a second case: a different combination of values
+    "learning.method" = ["e"]
+    "learning.G" = [0.25]
+
+(5 x 2 + 1) x 3 = 33 points. A sweep without cases expands exactly as before (same runs, order, keys).
+
 Everything is validated here, before a database is opened: an empty or non-list grid entry, an
 unknown parameter (with the nearest known name), a value the configuration refuses (through
 :func:`~truss_des.config.build_config`, whose message names the field). A sweep that would fail on its
@@ -26,6 +44,7 @@ from __future__ import annotations
 import difflib
 import itertools
 import json
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -49,18 +68,29 @@ class SweepSpec:
     grid: dict[str, tuple[Any, ...]]
     seeds: int
     root_seed: int
+    cases: tuple[dict[str, tuple[Any, ...]], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON form stored with the sweep; the database fingerprints it to find the sweep again."""
-        return {"base": self.base, "grid": {k: list(v) for k, v in self.grid.items()},
+        """The JSON form stored with the sweep; the database fingerprints it to find the sweep again.
+        ``cases`` appears only when there are some, so a sweep without cases keeps its stored form."""
+        data = {"base": self.base, "grid": {k: list(v) for k, v in self.grid.items()},
                 "seeds": self.seeds, "root_seed": self.root_seed}
+        if self.cases:
+            data["cases"] = [{k: list(v) for k, v in case.items()} for case in self.cases]
+        return data
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """Every field a grid point may set: the cases' fields (in the order first named), then the grid's."""
+        named = [dotted for case in self.cases for dotted in case] + list(self.grid)
+        return tuple(dict.fromkeys(named))
 
     @property
     def size(self) -> int:
         count = self.seeds
         for values in self.grid.values():
             count *= len(values)
-        return count
+        return count * (sum(math.prod(len(v) for v in case.values()) for case in self.cases) if self.cases else 1)
 
 
 @dataclass(frozen=True)
@@ -72,6 +102,10 @@ class PlannedRun:
     point: dict[str, Any]
     config: Config
     key: str
+
+    def values(self, fields: tuple[str, ...]) -> tuple[Any, ...]:
+        """This run's value of each of ``fields``; "—" for a field its case leaves at the base value."""
+        return tuple(self.point.get(dotted, "—") for dotted in fields)
 
     def label(self) -> str:
         parts = [f"{name}={value}" for name, value in self.point.items()]
@@ -114,19 +148,62 @@ def _flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def _check_values(dotted: str, values: Any) -> tuple[Any, ...]:
+def _check_values(dotted: str, values: Any, where: str = "grid") -> tuple[Any, ...]:
     if not isinstance(values, (list, tuple)):
-        raise ConfigError(f"grid: {dotted} must be a list of values (got {values!r}); "
-                          "put a single fixed value in the base configuration instead")
+        fix = ("put a single fixed value in the base configuration instead" if where == "grid"
+               else f"write [{values!r}] for a single value")
+        raise ConfigError(f"{where}: {dotted} must be a list of values (got {values!r}); {fix}")
     if not values:
-        raise ConfigError(f"grid: {dotted} is an empty list — give at least one value")
+        raise ConfigError(f"{where}: {dotted} is an empty list — give at least one value")
     seen = set()
     for value in values:
-        marker = json.dumps(value, sort_keys=True, default=str)
+        marker = _marker(value)
         if marker in seen:
-            raise ConfigError(f"grid: {dotted} lists {value!r} twice")
+            raise ConfigError(f"{where}: {dotted} lists {value!r} twice")
         seen.add(marker)
     return tuple(values)
+
+
+def _marker(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, default=str)
+
+
+def _case_points(case: dict[str, tuple[Any, ...]]):
+    for values in itertools.product(*case.values()):
+        yield dict(zip(case, values))
+
+
+def _check_cases(raw: Any, grid_fields: set[str]) -> tuple[dict[str, tuple[Any, ...]], ...]:
+    """Validate ``[[grid.cases]]``: an array of non-empty tables of field = [values], no field also in
+    ``[grid]``, and no point given by two cases (the second would silently be the same runs)."""
+    if not isinstance(raw, list) or not raw or not all(isinstance(case, dict) for case in raw):
+        raise ConfigError("grid.cases: must be a non-empty array of tables, one per case — in TOML, "
+                          "[[grid.cases]] followed by field = [values] lines, repeated for each case")
+    cases: list[dict[str, tuple[Any, ...]]] = []
+    seen: dict[str, int] = {}
+    for number, table in enumerate(raw, start=1):
+        where = f"[[grid.cases]] #{number}"
+        entries = _flatten(table)
+        if not entries:
+            raise ConfigError(f"{where}: an empty case; give at least one field = [values]")
+        case: dict[str, tuple[Any, ...]] = {}
+        for dotted, values in entries.items():
+            try:
+                check_parameter(dotted)
+            except ConfigError as exc:
+                raise ConfigError(f"{where}: {str(exc).removeprefix('grid: ')}") from None
+            if dotted in grid_fields:
+                raise ConfigError(f"{where}: {dotted} is also varied in [grid] (or by --grid, --methods, --hosv); "
+                                  "vary each field in one place")
+            case[dotted] = _check_values(dotted, values, where)
+        for point in _case_points(case):
+            marker = _marker(point)
+            if marker in seen:
+                raise ConfigError(f"{where}: the point {_point_text(point)} is already given by "
+                                  f"[[grid.cases]] #{seen[marker]}")
+            seen[marker] = number
+        cases.append(case)
+    return tuple(cases)
 
 
 def _with(base: dict[str, Any], point: dict[str, Any]) -> dict[str, Any]:
@@ -172,6 +249,8 @@ def build_spec(
     file_grid = data.pop("grid", {})
     if not isinstance(file_grid, dict):
         raise ConfigError("grid: must be a table of parameter = [values]")
+    file_grid = dict(file_grid)
+    file_cases = file_grid.pop("cases", None)
     file_name, file_seeds, file_root = data.pop("name", "sweep"), data.pop("seeds", 1), data.pop("root_seed", 0)
     label = file_name if name is None else name
     if not isinstance(label, str) or not label.strip():
@@ -187,8 +266,9 @@ def build_spec(
     for dotted, values in entries.items():
         check_parameter(dotted)
         checked[dotted] = _check_values(dotted, values)
+    cases = _check_cases(file_cases, set(checked)) if file_cases is not None else ()
     base = _validate_base(data)
-    spec = SweepSpec(label.strip(), base, checked, replicates, root)
+    spec = SweepSpec(label.strip(), base, checked, replicates, root, cases)
     if spec.size > MAX_RUNS:
         raise ConfigError(f"grid: {spec.size} runs is more than the limit of {MAX_RUNS}; split the sweep")
     _validate_points(spec)
@@ -197,9 +277,10 @@ def build_spec(
 
 def _validate_points(spec: SweepSpec) -> None:
     """Check each value alone (clear message), then every combination (fields that constrain each other)."""
-    for dotted, values in spec.grid.items():
-        for value in values:
-            _config({**spec.base, "seed": 0}, {dotted: value})
+    for table in (spec.grid, *spec.cases):
+        for dotted, values in table.items():
+            for value in values:
+                _config({**spec.base, "seed": 0}, {dotted: value})
     rule_sets: set[str] = set()
     for point in _points(spec):
         config = _config({**spec.base, "seed": 0}, point)
@@ -218,9 +299,12 @@ def _config(base: dict[str, Any], point: dict[str, Any]) -> Config:
 
 
 def _points(spec: SweepSpec):
+    """Grid points in order: the cases' points outermost (case by case), then the ``[grid]`` product."""
     names = list(spec.grid)
-    for values in itertools.product(*(spec.grid[n] for n in names)):
-        yield dict(zip(names, values))
+    case_points = [point for case in spec.cases for point in _case_points(case)] or [{}]
+    for case_point in case_points:
+        for values in itertools.product(*(spec.grid[n] for n in names)):
+            yield {**case_point, **dict(zip(names, values))}
 
 
 def expand(spec: SweepSpec) -> list[PlannedRun]:

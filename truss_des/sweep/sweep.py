@@ -331,7 +331,7 @@ def summary_rows(the_plan: Plan, rows: dict[str, dict[str, Any]]) -> list[tuple[
     """
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for run in the_plan.runs:
-        groups.setdefault(tuple(run.point.values()), []).append(rows.get(run.key, {}))
+        groups.setdefault(run.values(the_plan.spec.fields), []).append(rows.get(run.key, {}))
     table = []
     for point, members in groups.items():
         complete = [m for m in members if m.get("status") == "complete"]
