@@ -22,8 +22,11 @@ EPILOG = (
     "  truss-des report --db all.db --sweep 2 --out results/g025 --where learning.G=0.25\n\n"
     "  truss-des report --db paper.db --out results/tolerant --window 10 --tolerance 0.2"
     "   (convergence re-decided from the stored iterations)\n\n"
-    "Writes fig9.png/.svg, learning_curves.png/.svg, summary.csv/.md, claims.md/.csv and sweep.json; "
-    "the same database always gives the same bytes."
+    "  truss-des report --db repro.db --out results/reproduction --study reproduction"
+    "   (the factorial study of issue 12: claims per configuration of readings, effects, heat map)\n\n"
+    "Writes fig9.png/.svg, learning_curves.png/.svg, summary.csv/.md, claims.md/.csv and sweep.json; with "
+    "--study reproduction README.md, configurations.csv, claims.csv, effects.csv, claims_map.png/.svg, configs/ "
+    "and run.sh (docs/reproduction.md). The same database always gives the same bytes."
 )
 
 
@@ -43,12 +46,16 @@ def report(
     window: Annotated[Optional[int], typer.Option(help="Re-decide convergence post hoc: consecutive completed iterations. [default: as stored]")] = None,
     tolerance: Annotated[Optional[float], typer.Option(help="Re-decide convergence post hoc: relative spread of steps allowed. [default: as stored]")] = None,
     curve_window: Annotated[int, typer.Option(help="Moving-average window of the learning curves, in iterations.")] = 25,
+    study: Annotated[Optional[str], typer.Option(help="Write a study instead of Fig. 9: 'reproduction' (the factorial over readings; --window/--tolerance then set its tolerant criterion, default 10 and 0.2).")] = None,
 ) -> None:
     """Write the paper's Fig. 9, learning curves, per-method summary and the claims verdicts for a stored sweep."""
     from truss_des.report import ReportError, write_report
 
     if curve_window < 1:
         raise fail(f"--curve-window must be at least 1 (got {curve_window})", EXIT_USAGE)
+    if study is not None:
+        _study(db, out, study, sweep, where, window, tolerance)
+        return
     with user_errors():
         try:
             result = write_report(db, out, sweep_id=sweep, where=_where(where), window=window,
@@ -62,3 +69,29 @@ def report(
 
 
 report.__doc__ += "\n\n" + EPILOG
+
+
+def _study(db: str, out: Path, study: str, sweep: int | None, where: list[str] | None, window: int | None,
+           tolerance: float | None) -> None:
+    from truss_des.report import ReportError
+    from truss_des.report.study import write_study
+
+    if where:
+        raise fail("--where does not apply to --study: a study reads every run of its sweep", EXIT_USAGE)
+    with user_errors():
+        try:
+            result = write_study(db, out, study=study, sweep_id=sweep, window=window, tolerance=tolerance,
+                                 progress=lambda text: console.print(text, highlight=False))
+        except ReportError as exc:
+            raise fail(str(exc), EXIT_USAGE) from None
+    data, claims = result.data, result.claims
+    console.print(f"{len(data.runs)} runs, {len(claims)} configurations of {len(data.readings)} readings → {out}: "
+                  + ", ".join(p.name for p in result.files), highlight=False)
+    for criterion in ("strict", "tolerant"):
+        columns = [f"claim{n}_{criterion}" for n in range(1, 5)]
+        every = int((claims[columns] == "reproduced").all(axis=1).sum())
+        console.print(f"  {criterion}: {every} of {len(claims)} configurations reproduce all four claims; per claim: "
+                      + ", ".join(f"{n}: " + ("not tested" if (claims[c] == "not tested").all()
+                                              else str(int((claims[c] == "reproduced").sum())))
+                                  for n, c in enumerate(columns, 1)),
+                      highlight=False)

@@ -74,7 +74,7 @@ def sweep(
     grid: Annotated[Optional[list[str]], typer.Option("--grid", "-g", help="Sweep any field: FIELD=V1,V2,... e.g. learning.G=0.25,0.5 (repeatable).")] = None,
     set_: Annotated[Optional[list[str]], typer.Option("--set", "-s", help="Fix a field of the base configuration, e.g. convergence.max_iterations=200 (repeatable).")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Sweep TOML file: a run configuration plus a \\[grid] table (docs/sweep.md).")] = None,
-    preset: Annotated[Optional[str], typer.Option(help="A shipped sweep: paper (150 runs of section 4.1) or smoke (8 tiny runs).")] = None,
+    preset: Annotated[Optional[str], typer.Option(help="A shipped sweep: paper (150 runs of section 4.1), smoke (8 tiny runs), reproduction (the factorial study of issue 12) or reproduction-smoke (8 tiny runs of it).")] = None,
     db: Annotated[str, typer.Option(help="SQLite file or SQLAlchemy URL to store the runs in.")] = DEFAULT_DB,
     name: Annotated[Optional[str], typer.Option(help="Label stored with the sweep. \\[default: the file's or 'sweep']")] = None,
     root_seed: Annotated[Optional[int], typer.Option(help="Root seed every run seed derives from. \\[default: 0]")] = None,

@@ -55,7 +55,7 @@ from truss_des.sweep.keys import run_key
 from truss_des.sweep.seeds import check_replicates, check_root_seed, replicate_seed
 
 SWEEP_KEYS = ("name", "seeds", "root_seed", "grid")
-PRESETS = ("paper", "smoke")
+PRESETS = ("paper", "smoke", "reproduction", "reproduction-smoke")
 MAX_RUNS = 1_000_000
 
 
