@@ -4,7 +4,6 @@ known, the untrained cell, the presets, and a real tiny sweep into SQLite report
 from __future__ import annotations
 
 import math
-import shutil
 import sqlite3
 from pathlib import Path
 from typing import Any
