@@ -67,7 +67,7 @@ def sweep(
     grid: Annotated[Optional[list[str]], typer.Option("--grid", "-g", help="Sweep any field: FIELD=V1,V2,... e.g. learning.G=0.25,0.5 (repeatable).")] = None,
     set_: Annotated[Optional[list[str]], typer.Option("--set", "-s", help="Fix a field of the base configuration, e.g. convergence.max_iterations=200 (repeatable).")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Sweep TOML file: a run configuration plus a \\[grid] table (docs/sweep.md).")] = None,
-    preset: Annotated[Optional[str], typer.Option(help="A shipped sweep: paper (150 runs of section 4.1) or smoke (8 tiny runs).")] = None,
+    preset: Annotated[Optional[str], typer.Option(help="A shipped sweep: paper (150 runs of section 4.1), smoke (8 tiny runs), reproduction (the factorial study of issue 12) or reproduction-smoke (8 tiny runs of it).")] = None,
     db: Annotated[str, typer.Option(help="SQLite file or SQLAlchemy URL to store the runs in.")] = DEFAULT_DB,
     name: Annotated[Optional[str], typer.Option(help="Label stored with the sweep. \\[default: the file's or 'sweep']")] = None,
     root_seed: Annotated[Optional[int], typer.Option(help="Root seed every run seed derives from. \\[default: 0]")] = None,
@@ -132,11 +132,11 @@ def _result_text(outcome) -> str:
 def _print_plan(plan: Plan) -> None:
     table = Table(title=f"sweep {plan.spec.name!r}: {len(plan.runs)} runs, {len(plan.reused)} stored, "
                         f"{len(plan.todo)} to compute", title_justify="left")
-    for column in ("#", "run key", *plan.spec.grid, "replicate", "seed", "status"):
+    for column in ("#", "run key", *plan.spec.fields, "replicate", "seed", "status"):
         table.add_column(column)
     for run in plan.runs:
         status = "stored" if run.key in plan.stored else "to compute"
-        table.add_row(str(run.index), run.key, *(str(v) for v in run.point.values()), str(run.replicate),
+        table.add_row(str(run.index), run.key, *(str(v) for v in run.values(plan.spec.fields)), str(run.replicate),
                       str(run.config.seed), status)
     console.print(table)
 
@@ -150,7 +150,7 @@ def _print_report(report: SweepReport, rows: dict[str, dict[str, Any]]) -> None:
         highlight=False)
     table = Table(title="results: runs complete, converged, and means over converged replicates",
                   title_justify="left")
-    for dotted in plan.spec.grid:
+    for dotted in plan.spec.fields:
         table.add_column(dotted.rsplit(".", 1)[-1], justify="right")  # 'method', not 'learning.method'
     for column in ("runs", "converged", "iterations to converge", "learned steps", "fewest steps"):
         table.add_column(column, justify="right")
