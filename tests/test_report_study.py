@@ -157,8 +157,6 @@ def test_the_claims_map_has_a_row_per_configuration_and_the_readings_and_claims_
 
 # -- presets ----------------------------------------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="fields arrive with the readings branches (learning.learner, "
-                                       "learning.positive_on, truss.geometry; issue 12)")
 def test_the_reproduction_preset_crosses_untrained_play_with_the_world_readings_only():
     runs = expand(build_spec(load_preset("reproduction")))
     assert len(runs) == (5 * 2 * 2 * 2 + 1) * 2 * 2 * 2 * 3 * 3 == 2952

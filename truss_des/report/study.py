@@ -41,10 +41,10 @@ import matplotlib
 import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
-from sqlalchemy import URL
 
 from truss_des.config import ConfigError, METHODS
 from truss_des.db import loaders
+from truss_des.db.database import Database, Target
 from truss_des.report import claims as claim_checks
 from truss_des.report import effects as effect_tables
 from truss_des.report import figures
@@ -107,7 +107,7 @@ def _as_dict(value: Any) -> dict[str, Any]:
     return json.loads(value) if isinstance(value, str) else dict(value)
 
 
-def choose_sweep(url: str | Path | URL, sweep_id: int | None) -> tuple[int, str, dict[str, Any]]:
+def choose_sweep(url: Target, sweep_id: int | None) -> tuple[int, str, dict[str, Any]]:
     """The study's sweep: ``sweep_id``, or the only sweep whose name starts with ``reproduction``."""
     sweeps = loaders.load_sweeps(url)
     listing = "; ".join(f"{int(r.id)} {r.name!r}" for r in sweeps.itertuples()) or "none"
@@ -163,9 +163,10 @@ def _label(flat: Mapping[str, Any]) -> str:
     return "untrained" if learner == UNTRAINED else str(flat.get("learning.method"))
 
 
-def load_study(url: str | Path | URL, sweep_id: int | None = None, window: int = TOLERANT[0],
+def load_study(url: Target, sweep_id: int | None = None, window: int = TOLERANT[0],
                tolerance: float = TOLERANT[1], progress: Callable[[str], None] | None = None) -> StudyData:
     """Read the study sweep and re-decide convergence under the tolerant criterion; write nothing."""
+    url = Database.of(url)  # resolved once; the loaders take the value as it is
     if window < 1 or not 0 <= tolerance <= 1:
         raise ReportError(f"convergence window must be >= 1 and tolerance in [0, 1] (got {window}, {tolerance})")
     chosen, name, spec = choose_sweep(url, sweep_id)
@@ -198,9 +199,7 @@ def load_study(url: str | Path | URL, sweep_id: int | None = None, window: int =
         runs["frozen_at"] = math.nan  # a column of later versions; absent = not recorded
     runs = runs.sort_values(["hosv", "seed", "id"], kind="stable").reset_index(drop=True)
     runs, replayed = _tolerant(url, runs, window, tolerance, progress)
-    from truss_des.db.engine import resolve_url, sqlite_file
-
-    path = sqlite_file(resolve_url(url))
+    path = url.sqlite_path
     size = path.stat().st_size if path is not None and path.exists() else None
     return StudyData(chosen, name, spec, runs, readings, felt,
                      effect_tables.value_order(runs[runs["trained"]], readings, order), window, tolerance,
@@ -732,7 +731,7 @@ def _write_text(path: Path, text: str) -> Path:
     return path
 
 
-def write_study(url: str | Path | URL, out: str | Path, *, study: str = "reproduction", sweep_id: int | None = None,
+def write_study(url: Target, out: str | Path, *, study: str = "reproduction", sweep_id: int | None = None,
                 window: int | None = None, tolerance: float | None = None,
                 progress: Callable[[str], None] | None = None) -> StudyReport:
     """Read and check everything, then write the study's files into ``out`` (nothing written on an error)."""
