@@ -28,7 +28,7 @@ SETTINGS = settings(max_examples=120, deadline=None, suppress_health_check=[Heal
 
 @st.composite
 def configurations(draw) -> dict:
-    """A small valid configuration mapping (every open choice of SPEC.md drawn)."""
+    """A small valid configuration mapping (every open choice of docs/model.md drawn)."""
     return {
         "hosv": draw(st.integers(1, 8)),
         "seed": draw(st.integers(0, 2**63 - 1)),

@@ -1,8 +1,8 @@
 """One validated configuration for a learning run: every model choice, named, bounded and documented.
 
 The paper fixes some parameters (R = 1, G = 0.5, 13 beams, 5 to 10 HOSVs) and leaves many open
-(SPEC.md, "what the paper leaves open"). Each open choice is a field here with the default we judge
-most faithful; ``docs/model.md`` gives the paper passage behind each one. A configuration comes from
+(``docs/model.md``, "The open choices", numbered 1..12). Each open choice is a field here with the default
+we judge most faithful; ``docs/model.md`` gives the paper passage behind each one. A configuration comes from
 a TOML file, CLI flags, or both (flags win), and is stored with every run together with its
 fingerprint, so a stored run can always be re-run exactly.
 """
@@ -55,7 +55,7 @@ class _Section(BaseModel):
 
 
 class TrussConfig(_Section):
-    """Truss geometry (SPEC open choice 1)."""
+    """Truss geometry (docs/model.md, open choice 1)."""
 
     triangles: int = Field(
         6, ge=1, le=50,
@@ -65,7 +65,7 @@ class TrussConfig(_Section):
 
 
 class SpaceConfig(_Section):
-    """Positions, travel durations and narrow spaces (SPEC open choices 2 and 3)."""
+    """Positions, travel durations and narrow spaces (docs/model.md, open choices 2 and 3)."""
 
     jem_distance: int = Field(
         2, ge=1, le=100,
@@ -83,7 +83,7 @@ class SpaceConfig(_Section):
 
 
 class LearningConfig(_Section):
-    """Reinforcement (paper section 2.2) and strength handling (SPEC open choices 6 and 7)."""
+    """Reinforcement (paper section 2.2) and strength handling (docs/model.md, open choices 4, 6, 7, 11 and 12)."""
 
     method: Method = Field(
         "e", description=f"Deadlock reinforcement method of Fig. 3: {', '.join(METHODS[:-1])} or {METHODS[-1]}."
@@ -123,7 +123,7 @@ class LearningConfig(_Section):
 
 
 class RulesConfig(_Section):
-    """When rules fire and which rules the HOSVs start with (SPEC open choice 5)."""
+    """When rules fire and which rules the HOSVs start with (docs/model.md, open choice 5)."""
 
     firing: Literal["every_step", "decision_point"] = Field(
         "every_step",
@@ -142,7 +142,7 @@ class RulesConfig(_Section):
 
 
 class IterationConfig(_Section):
-    """How an iteration ends (SPEC open choice 4)."""
+    """How an iteration ends (docs/model.md, open choice 4)."""
 
     deadlock_period: Optional[int] = Field(
         None, ge=1, le=100_000,
@@ -156,7 +156,7 @@ class IterationConfig(_Section):
 
 
 class ConvergenceConfig(_Section):
-    """When 'the values of the steps converge' (SPEC open choice 8)."""
+    """When 'the values of the steps converge' (docs/model.md, open choice 8)."""
 
     window: int = Field(
         5, ge=1, le=10_000,

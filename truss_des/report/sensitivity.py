@@ -1,9 +1,9 @@
 """Where the paper's claims hold: the four claims of Fig. 9 under alternative readings of the model.
 
-SPEC.md lists the choices the paper leaves open; docs/model.md gives our defaults. Each alternative
-here changes one of them and is one sweep (``results/sensitivity/configs/NAME.toml``, 5 methods x 5,
-7 and 10 HOSVs x the first 3 seeds of the paper preset = 45 runs; ``NAME_full``: the whole paper grid,
-150 runs) stored in ``DB_DIR/NAME.db``; ``A+B`` rows combine two changes. The
+docs/model.md lists the choices the paper leaves open ("open choice N") and gives our defaults. Each
+alternative here changes one of them and is one sweep (``results/sensitivity/configs/NAME.toml``, 5
+methods x 5, 7 and 10 HOSVs x the first 3 seeds of the paper preset = 45 runs; ``NAME_full``: the whole
+paper grid, 150 runs) stored in ``DB_DIR/NAME.db``; ``A+B`` rows combine two changes. The
 baseline is the paper preset's database (``DB_DIR/paper.db``), read twice: restricted to the same 45
 grid points and seeds (common random numbers: replicate r has the same seed in every sweep), and
 whole (150 runs). The convergence criterion is not rerun: it only decides when a run stops, so it is
@@ -200,9 +200,9 @@ def heatmap(frame: pd.DataFrame) -> Figure:
 
 def _markdown(frame: pd.DataFrame, notes: list[str]) -> str:
     lines = ["# Sensitivity: where the claims of Fig. 9 hold", "",
-             "Each row changes one open choice of the model (SPEC.md, docs/model.md) and reruns the paper's "
-             "experiment on a reduced grid — methods (a)–(e) × 5, 7, 10 HOSVs × the first 3 seeds of the paper "
-             "preset (45 runs, the same seeds in every row) — except the `_full` rows, which use the whole "
+             "Each row changes one open choice of the model (docs/model.md, \"The open choices\") and reruns the "
+             "paper's experiment on a reduced grid — methods (a)–(e) × 5, 7, 10 HOSVs × the first 3 seeds of the "
+             "paper preset (45 runs, the same seeds in every row) — except the `_full` rows, which use the whole "
              "paper preset (150 runs). Verdicts and cells as in `results/paper/claims.md`: *reproduced* = holds "
              "in every cell checked, *partly* = in some, *not reproduced* = in none; `k/n` = cells holding / "
              "checked. Regenerate: `results/sensitivity/run.sh` (commands in that file).", "",

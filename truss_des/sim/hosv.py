@@ -4,7 +4,7 @@ Each HOSV senses only its own local state (previous action, where it is, whether
 the JEM, whether the beam or vertex at its location is connected), fires one rule by roulette and
 carries out its action. An HOSV carries a beam or connects beams, never both (section 3.2, i).
 
-Two firing modes (SPEC open choice 5):
+Two firing modes (docs/model.md, open choice 5):
 
 * ``every_step``: a rule fires every step; travelling one cell takes one step, so "continue" and
   "stay" are rules like any other (Fig. 8, rules 3 and 4). A wait is a sequence of stays; it is a
