@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import threading
 import time
 import uuid
+import warnings
 
 import pytest
 from sqlalchemy import create_engine, text
@@ -53,12 +55,33 @@ def postgres_db():
         admin.dispose()
 
 
+# The scheduler always serves HTTP (health, metrics; the dashboard too when bokeh is installed), and
+# ``dashboard_address=None`` does not turn that off: it falls back to port 8787, and a second test run on
+# the same machine then fails in setup with "Port 8787 is already in use" (a warning, an error here).
+# A port chosen by the system, on the loopback interface only, lets any number of runs share a machine.
+CLUSTER_OPTIONS = {"threads_per_worker": 1, "dashboard_address": "127.0.0.1:0", "silence_logs": 40}
+
+
 @pytest.fixture(scope="module")
 def cluster():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                  silence_logs=40) as local:
+    with distributed.LocalCluster(n_workers=2, processes=True, **CLUSTER_OPTIONS) as local:
         yield local
+
+
+def test_the_test_cluster_starts_while_another_holds_port_8787():
+    """Two test runs on one machine: the second one's cluster must not need the first one's port."""
+    distributed = pytest.importorskip("distributed")
+    with socket.socket() as holder:
+        try:
+            holder.bind(("127.0.0.1", 8787))
+            holder.listen()
+        except OSError:
+            pass  # something on this machine already holds it: the situation under test
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # "Port 8787 is already in use" is a UserWarning
+            with distributed.LocalCluster(n_workers=1, processes=False, **CLUSTER_OPTIONS) as local:
+                assert local.scheduler.http_server.port != 8787
 
 
 def test_a_dask_sweep_into_postgresql_equals_the_process_pool_into_sqlite(tmp_path, cluster, postgres_db):
