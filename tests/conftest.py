@@ -93,3 +93,86 @@ def run_once(form: str) -> Callable[[dict[str, Any], dict[int, RuleSet]], Episod
         return simulate(config, Truss(config.truss.triangles), make_agents(config, rule_sets), form=form)
 
     return run
+
+
+# --- The fast subset: `pytest -m fast` ------------------------------------------------------------------
+# The edit-test loop: at most 30 s on a shared 2-core machine, touching every part of the library (the
+# simulation on both forms, learning, configuration, the store on SQLite, the query guard, audit, report,
+# the sweep grid and the command line). Left out are the tests that kill or signal runs and sweeps, soak,
+# fill a disk, write from many processes, sweep on a process pool or Dask, compare the two simulation forms
+# run by run, or draw hundreds of hypothesis examples: the whole suite (`pytest`, what CI runs) runs them.
+#
+# The subset is this explicit list, kept here rather than in marks spread over the test files: a module
+# listed with None is fast as a whole (a test added to it is fast too: keep such modules cheap); a module
+# listed with names has only those test functions in the subset (every parametrisation of each). A name
+# that no longer exists is an error, so a renamed test cannot drop out of the subset unnoticed.
+FAST: dict[str, frozenset[str] | None] = {
+    "test_config.py": None,
+    "test_vocabulary.py": None,
+    "test_records.py": None,
+    "test_sim_roulette.py": None,
+    "test_sim_learning.py": None,
+    "test_sim_scripted.py": None,
+    "test_sim_deadlocks.py": None,
+    "test_sim_determinism.py": None,
+    "test_sim_fast_path.py": frozenset({  # the two forms compared run by run: whole suite only (3 s)
+        "test_the_reference_form_does_not_run_the_fast_loop",
+        "test_an_unknown_form_is_refused",
+    }),
+    "test_db_database.py": None,
+    "test_db_schema.py": None,  # its PostgreSQL test skips without a server (outside CI)
+    "test_db_store.py": None,
+    "test_db_query.py": None,
+    "test_db_docs.py": None,
+    "test_query_hostile.py": frozenset({
+        "test_the_corpus_has_at_least_30_hostile_statements",
+        "test_huge_result_is_cut_at_max_rows_and_says_so",
+    }),
+    "test_audit_kinds.py": None,
+    "test_audit_strengths.py": None,
+    "test_audit_cli.py": None,
+    "test_report_claims.py": None,
+    "test_report_output.py": frozenset({
+        "test_report_writes_every_file",
+        "test_summary_csv_has_one_row_per_method_and_team_size_with_the_stored_numbers",
+        "test_claims_md_gives_a_verdict_for_each_claim",
+        "test_post_hoc_convergence_with_the_stored_criterion_gives_the_stored_result",
+        "test_first_convergence_restarts_at_a_deadlock_and_allows_the_tolerance",
+        "test_cli_missing_database_exits_3_without_a_traceback",
+    }),
+    "test_report_sensitivity.py": frozenset({
+        "test_restrict_keeps_the_team_sizes_and_the_first_replicates",
+        "test_a_missing_database_is_exit_3",
+    }),
+    "test_sweep_grid.py": None,
+    "test_sweep_cli.py": None,
+    "test_sweep_run.py": frozenset({
+        "test_a_second_sweep_reuses_every_complete_run_and_a_larger_grid_adds_only_the_new_ones",
+        "test_dry_run_preview_never_creates_the_database",
+        "test_zero_workers_is_refused_before_the_database_is_created",
+        "test_an_unknown_executor_or_a_dask_sweep_without_scheduler_is_refused_before_writing",
+        "test_a_failing_run_is_recorded_as_failed_and_the_others_complete",
+    }),
+    "test_cli_run.py": None,
+    "test_stopping.py": None,
+    "test_dependencies.py": None,
+}
+
+
+@pytest.hookimpl(tryfirst=True)  # before `-m` deselects anything
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the tests of :data:`FAST` with ``fast``; refuse a listed name that was not collected."""
+    seen: dict[str, set[str]] = {}
+    for item in items:
+        module = item.path.name
+        name = getattr(item, "originalname", item.name)
+        seen.setdefault(module, set()).add(name)
+        chosen = FAST.get(module, frozenset())
+        if (chosen is None or name in chosen) and item.get_closest_marker("slow") is None:
+            item.add_marker(pytest.mark.fast)
+    # only modules collected whole can be checked (`pytest tests/x.py::one_test` collects part of one)
+    whole = not any("::" in arg for arg in config.args)
+    missing = [f"{module}::{name}" for module, names in FAST.items() if names and module in seen and whole
+               for name in sorted(names - seen[module])]
+    if missing:
+        raise pytest.UsageError(f"tests/conftest.py FAST names tests that do not exist: {', '.join(missing)}")
