@@ -159,7 +159,7 @@ def test_the_claims_map_has_a_row_per_configuration_and_the_readings_and_claims_
 
 def test_the_reproduction_preset_crosses_untrained_play_with_the_world_readings_only():
     runs = expand(build_spec(load_preset("reproduction")))
-    assert len(runs) == (5 * 2 * 2 * 2 + 1) * 2 * 2 * 2 * 3 * 3 == 2952
+    assert len(runs) == (5 * 2 * 3 * 2 + 1) * 2 * 2 * 2 * 3 * 3 == 4392
     untrained = [r for r in runs if r.config.learning.learner == "none"]
     assert len(untrained) == 2 * 2 * 2 * 3 * 3
     assert {r.config.convergence.max_iterations for r in runs} == {1000}
@@ -167,12 +167,14 @@ def test_the_reproduction_preset_crosses_untrained_play_with_the_world_readings_
 
 
 def test_the_reproduction_preset_names_six_readings_methods_and_untrained_play():
+    """Five binary readings and the three-valued zero-strength handling."""
     data = load_preset("reproduction")
     grid, cases = data["grid"], data["grid"]["cases"]
     assert grid["hosv"] == [5, 7, 10] and data["seeds"] == 3
     readings = {k: v for k, v in {**grid, **cases[0]}.items() if k not in ("hosv", "cases", "learning.method",
                                                                            "learning.learner")}
-    assert len(readings) == 6 and all(len(v) == 2 for v in readings.values())
+    assert len(readings) == 6 and sorted(len(v) for v in readings.values()) == [2, 2, 2, 2, 2, 3]
+    assert readings["learning.zero_strength"] == ["uniform", "stay", "stay_if_choice"]
     assert cases[0]["learning.method"] == list("abcde") and cases[1] == {"learning.learner": ["none"]}
 
 
