@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from test_report_output import small_sweep
 from truss_des.cli.main import app
-from truss_des.config import tomllib
+from truss_des.config import MODEL_REVISION, tomllib
 from truss_des.report import claims as claim_checks
 from truss_des.report import study
 from truss_des.report.claims import NOT_REPRODUCED, PARTLY, REPRODUCED
@@ -258,6 +258,8 @@ def test_the_readme_is_honest_about_what_the_tiny_sweep_shows(reported):
         assert f"**{every} of 6 configurations reproduce all four claims**" in text
     assert "reproduction-e2e" in text and "truss-des report --db repro.db" in text
     assert "The sweep has no untrained runs" in text
+    # provenance, checked from the stored fingerprints (tests/test_results_current.py reads this sentence)
+    assert f"Computed at model revision {MODEL_REVISION} (truss-des" in text and "**Stale:**" not in text
 
 
 def test_the_same_database_gives_the_same_bytes_and_no_machine_path(stored, reported, tmp_path):

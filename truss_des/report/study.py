@@ -42,7 +42,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from truss_des.config import ConfigError, METHODS
+from truss_des.config import METHODS, MODEL_REVISION, ConfigError, build_config
 from truss_des.db import loaders
 from truss_des.db.database import Database, Target
 from truss_des.report import claims as claim_checks
@@ -565,6 +565,33 @@ def _grid_lines(data: StudyData) -> list[str]:
     return lines
 
 
+def provenance_lines(data: StudyData) -> list[str]:
+    """Which model computed the runs: a run's stored fingerprint equals the one its stored configuration gets
+    now only if it was made at this model revision (the revision is part of every fingerprint), so the
+    sentence "model revision N" below is checked, not assumed (tests/test_results_current.py reads it)."""
+    runs = data.runs
+    if "config" not in runs or "config_fingerprint" not in runs:
+        return ["The runs carry no stored configuration fingerprints: the model revision cannot be checked."]
+    current = sum(_fingerprint_now(config) == stored
+                  for config, stored in zip(runs["config"], runs.get("config_fingerprint", [None] * len(runs))))
+    versions = sorted({str(v) for v in runs.get("package_version", pd.Series(dtype=str)).dropna()})
+    commits = sorted({str(c)[:7] for c in runs.get("git_commit", pd.Series(dtype=str)).dropna()})
+    made = (f"truss-des {', '.join(versions)}" if versions else "truss-des") + (
+        f", commit {', '.join(commits)}" if commits else "")
+    if current == len(runs):
+        return [f"Computed at model revision {MODEL_REVISION} ({made}): the stored fingerprint of every one of the "
+                f"{len(runs)} runs is the one its configuration gets at this revision."]
+    return [f"**Stale:** {len(runs) - current} of the {len(runs)} runs were computed at another model revision than "
+            f"the current {MODEL_REVISION} ({made}); rerun the sweep before reading these results."]
+
+
+def _fingerprint_now(config: Mapping[str, Any]) -> str | None:
+    try:
+        return build_config(dict(config)).fingerprint()
+    except ConfigError:
+        return None
+
+
 def _cost_lines(data: StudyData) -> list[str]:
     runs = data.runs
     lines = []
@@ -629,7 +656,9 @@ def readme_text(data: StudyData, table: pd.DataFrame, claims: pd.DataFrame, effe
               "number of HOSVs and the same values of the readings untrained play is crossed with.", ""]
     lines += ["## The grid", ""] + _grid_lines(data) + [""]
     lines += ["## Regenerate", "", "From the repository root (`WORKERS=N` sets the worker processes of `run.sh`):",
-              "", "```sh"] + list(commands) + ["```", "", "## Cost", ""] + _cost_lines(data) + [""]
+              "", "```sh"] + list(commands) + ["```", ""]
+    lines += ["## Provenance", ""] + provenance_lines(data) + [""]
+    lines += ["## Cost", ""] + _cost_lines(data) + [""]
     lines += ["## Files", "",
               "- `configurations.csv` — configuration × method × HOSVs: runs, completion %, converged strict and "
               "tolerant, mean iterations and learned steps over converged runs (strict; `_tolerant` columns), "
