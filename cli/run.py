@@ -13,7 +13,8 @@ from truss_des.cli.common import DEFAULT_DB, console, parse_db, user_errors
 from truss_des.config import Config, load_config
 from truss_des.runner import RunResult, execute
 from truss_des.stopping import Stopper
-from truss_des.vocabulary import METHODS
+from truss_des.trace import DEFAULT_TRACE, check_trace
+from truss_des.vocabulary import METHODS, TRACE_LEVELS
 
 # --method's help, from the vocabulary and the configuration's default
 _METHODS = ", ".join(METHODS[:-1]) + f" or {METHODS[-1]}"
@@ -37,6 +38,7 @@ EPILOG = (
     "Examples:\n\n"
     "  truss-des run --method e --hosv 7 --seed 3\n\n"
     "  truss-des run --config run.toml --set learning.G=0.25 --db results.db\n\n"
+    "  truss-des run --method e --hosv 7 --trace outcomes   (no fired rules or deadlock snapshots stored)\n\n"
     "Every configuration field (set with --set FIELD=VALUE or in the --config TOML file):\n\n"
     + "\n\n".join("  " + line for line in field_reference())
 )
@@ -70,17 +72,21 @@ def run(
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="TOML file with any configuration fields.")] = None,
     set_: Annotated[Optional[list[str]], typer.Option("--set", "-s", help="Override one field, e.g. learning.G=0.25 (repeatable).")] = None,
     db: Annotated[str, typer.Option(help="SQLite file or SQLAlchemy URL to store the run in.")] = DEFAULT_DB,
-    store: Annotated[bool, typer.Option("--store/--no-store", help="Store the run's full trace in --db.")] = True,
+    store: Annotated[bool, typer.Option("--store/--no-store", help="Store the run in --db (as much of it as --trace says).")] = True,
+    trace: Annotated[str, typer.Option(help=f"How much of the run to store: {' | '.join(TRACE_LEVELS)} — full = everything; "
+                                            "iterations = all but the fired rules; outcomes = the run, its rule "
+                                            "strengths and its iteration rows (docs/schema.md).")] = DEFAULT_TRACE,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the summary.")] = False,
 ) -> None:
     """Run one learning run: iterate from the JEM until the steps converge or the budget runs out."""
     with user_errors(), Stopper() as stops:  # SIGINT/SIGTERM: exit 130, the run marked 'interrupted'
+        level = check_trace(trace)
         cfg = load_config(config, {"learning.method": method, "hosv": hosv, "seed": seed}, set_)
         if store:
             from truss_des.db.store import open_store
 
             # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
-            with open_store(parse_db(db), background=True) as sink:
+            with open_store(parse_db(db), background=True, trace=level) as sink:
                 result = _learn(cfg, sink, quiet, stops)
         else:
             result = _learn(cfg, None, quiet, stops)

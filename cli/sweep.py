@@ -28,6 +28,7 @@ EPILOG = (
     "  truss-des sweep                       (the smoke preset into truss-des.db)\n\n"
     "  truss-des sweep --methods a,b,c,d,e --hosv 5-10 --seeds 5 --db paper.db\n\n"
     "  truss-des sweep --preset paper --db paper.db --workers 2\n\n"
+    "  truss-des sweep --preset paper --db paper.db --trace iterations   (all but the fired rules)\n\n"
     "  truss-des sweep --config sweep.toml --grid learning.G=0.25,0.5,0.75 --dry-run\n\n"
     "  truss-des sweep --preset paper --executor dask --scheduler tcp://host:8786 "
     "--db postgresql://user@host/db\n\n"
@@ -37,7 +38,7 @@ EPILOG = (
 
 def build_cli_spec(config: Path | None, preset: str | None, methods: str | None, hosv: str | None,
                    grid: list[str] | None, sets: list[str] | None, seeds: int | None,
-                   root_seed: int | None, name: str | None) -> grids.SweepSpec:
+                   root_seed: int | None, name: str | None, trace: str | None = None) -> grids.SweepSpec:
     """The sweep the options describe; with no grid source at all, the smoke preset."""
     if config is not None and preset is not None:
         raise ConfigError("give either --config or --preset, not both")
@@ -57,7 +58,7 @@ def build_cli_spec(config: Path | None, preset: str | None, methods: str | None,
         data = grids.load_preset("smoke")
     else:
         data = {}
-    return grids.build_spec(data, grid=entries, sets=sets, seeds=seeds, root_seed=root_seed, name=name)
+    return grids.build_spec(data, grid=entries, sets=sets, seeds=seeds, root_seed=root_seed, name=name, trace=trace)
 
 
 def sweep(
@@ -69,6 +70,7 @@ def sweep(
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Sweep TOML file: a run configuration plus a \\[grid] table (docs/sweep.md).")] = None,
     preset: Annotated[Optional[str], typer.Option(help="A shipped sweep: paper (150 runs of section 4.1), smoke (8 tiny runs), reproduction (the factorial study of issue 12) or reproduction-smoke (8 tiny runs of it).")] = None,
     db: Annotated[str, typer.Option(help="SQLite file or SQLAlchemy URL to store the runs in.")] = DEFAULT_DB,
+    trace: Annotated[Optional[str], typer.Option(help="How much of each run to store: full | iterations | outcomes (docs/sweep.md). \\[default: the file's trace key, or full]")] = None,
     name: Annotated[Optional[str], typer.Option(help="Label stored with the sweep. \\[default: the file's or 'sweep']")] = None,
     root_seed: Annotated[Optional[int], typer.Option(help="Root seed every run seed derives from. \\[default: 0]")] = None,
     workers: Annotated[Optional[int], typer.Option(help="Worker processes for --executor process. \\[default: number of cores]")] = None,
@@ -79,7 +81,7 @@ def sweep(
 ) -> None:
     """Run a grid of learning runs (methods x team sizes x seeds x any field), resumably and in parallel."""
     with user_errors(), Stopper():  # SIGINT/SIGTERM: exit 130, runs in progress stored 'interrupted'
-        spec = build_cli_spec(config, preset, methods, hosv, grid, set_, seeds, root_seed, name)
+        spec = build_cli_spec(config, preset, methods, hosv, grid, set_, seeds, root_seed, name, trace)
         if workers is not None:
             check_workers(workers)
             if executor != "process" and not quiet:
@@ -108,7 +110,8 @@ def _execute(spec, db, executor, workers, scheduler, quiet) -> SweepReport:
         def on_plan(plan: Plan) -> None:
             if not quiet:
                 console.print(f"sweep {spec.name!r}: {len(plan.runs)} runs, {len(plan.reused)} already stored, "
-                              f"{len(plan.todo)} to compute → {db}", highlight=False)
+                              f"{len(plan.todo)} to compute → {db}"
+                              + (f" (trace {spec.trace})" if spec.trace != "full" else ""), highlight=False)
             state["task"] = progress.add_task("runs", total=len(plan.todo), latest="")
 
         def on_result(run, outcome) -> None:

@@ -53,9 +53,9 @@ def test_the_table_has_at_least_25_numbered_rows_each_with_a_message():
     assert all(row[3] for row in ROWS)
 
 
-def _small_db(path: Path, sweep: bool = False) -> None:
+def _small_db(path: Path, sweep: bool = False, trace: str = "full") -> None:
     config = build_config({"hosv": 3, "convergence": {"max_iterations": 3}})
-    with open_store(str(path)) as store:
+    with open_store(str(path), trace=trace) as store:
         sweep_id = store.begin_sweep("tiny", {"grid": {}}, 0) if sweep else None
         execute(config, store, sweep_id=sweep_id, run_key="k1" if sweep else None)
     with sqlite3.connect(path) as connection:  # rollback journal: opening it creates no -wal/-shm files
@@ -67,6 +67,7 @@ def templates(tmp_path_factory) -> Path:
     """The databases of the fixture set, made once."""
     folder = tmp_path_factory.mktemp("templates")
     _small_db(folder / "stored.db")
+    _small_db(folder / "outcomes.db", trace="outcomes")
     from truss_des.sweep import run_sweep
     from truss_des.sweep.grid import build_spec
 
@@ -94,7 +95,7 @@ def _make_immutable(path: Path, mode: int) -> None:
 
 def populate(folder: Path, templates: Path) -> None:
     """Write every fixture file docs/errors.md describes into ``folder``."""
-    for name in ("stored.db", "sweep.db"):
+    for name in ("stored.db", "sweep.db", "outcomes.db"):
         shutil.copyfile(templates / name, folder / name)
     (folder / "malformed.toml").write_text("hosv = [\n")
     (folder / "latin1.toml").write_bytes('name = "Hosv-Größe"\n'.encode("latin-1"))

@@ -117,6 +117,18 @@ SUBKIND_TEXT: dict[DeadlockSubkind, str] = {
 }
 
 
+class TraceLevel(str, Enum):
+    """How much of a run's history the database keeps (``--trace``, ``runs.trace_level``).
+
+    A storage option, not part of the model: the simulation is the same at every level, and so are a
+    run's configuration fingerprint and a sweep's identity. The values are stored, so never rename one.
+    """
+
+    FULL = "full"  # everything: iterations, fired rules, deadlocks and their waits, rule strengths
+    ITERATIONS = "iterations"  # everything but the fired-rule rows (the bulk of a database)
+    OUTCOMES = "outcomes"  # the run, its rule strengths and its iteration rows only (studies of thousands)
+
+
 class Method(str, Enum):
     """The deadlock reinforcement methods of Fig. 3 (Eqs. 2-6)."""
 
@@ -143,6 +155,7 @@ TRAVEL_ACTIONS: tuple[int, ...] = tuple(a.value for a in Action if a is not Acti
 OUTCOMES: tuple[str, ...] = tuple(o.value for o in Outcome)
 DEADLOCK_KINDS: tuple[str, ...] = tuple(k.value for k in DeadlockKind)
 METHODS: tuple[str, ...] = tuple(m.value for m in Method)
+TRACE_LEVELS: tuple[str, ...] = tuple(t.value for t in TraceLevel)
 
 ACTION_LABELS: dict[int, str] = {
     Action.STAY: "stay", Action.BRING_BEAM: "bring a beam", Action.GO_CONNECT: "go to connect",

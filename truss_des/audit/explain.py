@@ -40,6 +40,7 @@ from truss_des.audit.model import (
     Firing,
     IterationInfo,
     Span,
+    TraceNotStored,
     Verdict,
     WaitEdge,
     WaitGraph,
@@ -50,6 +51,7 @@ from truss_des.db.database import Database, Target
 from truss_des.sim.deadlock import classify, subclassify
 from truss_des.sim.records import SUBKIND_TEXT, DeadlockSubkind, HosvWait
 from truss_des.sim.rules import condition_matches, parse_condition
+from truss_des.trace import NOT_STORED, keeps_deadlocks, keeps_fired_rules, rerun_command, stored_level
 from truss_des.vocabulary import DEADLOCK_KINDS, TRAVEL_ACTIONS, DeadlockKind, Location, Outcome, WaitingFor
 
 KINDS = DEADLOCK_KINDS
@@ -68,6 +70,7 @@ def audit_iteration(target: Target, run_id: int, iteration: int) -> Audit:
     started = time.perf_counter()
     with load.reading(target) as conn:
         run = load.run_info(conn, run_id)
+        _need_trace(conn, run, fired_rules=True)
         row = load.iteration_row(conn, run, iteration)
         head = load.deadlock_row(conn, run_id, iteration)
         if row.outcome != Outcome.DEADLOCK.value or head is None:
@@ -87,6 +90,7 @@ def audit_last(target: Target, run_id: int, kind: str | None = None) -> Audit:
     database = Database.of(target)
     with load.reading(database) as conn:
         run = load.run_info(conn, run_id)
+        _need_trace(conn, run, fired_rules=True)
         found = load.deadlocked_iterations(conn, run_id, kind)
     if not found:
         what = f"no deadlock of kind {kind}" if kind else "no deadlock"
@@ -100,6 +104,7 @@ def list_deadlocks(target: Target, run_id: int, kind: str | None = None) -> Dead
     with load.reading(target) as conn:
         run = load.run_info(conn, run_id)
         counts = load.outcome_counts(conn, run_id)
+        _need_trace(conn, run, fired_rules=False, counts=counts)
         heads, waits = load.deadlock_list_rows(conn, run_id, kind)
     involved: dict[int, list[int]] = defaultdict(list)
     for number, hosv in waits:
@@ -109,6 +114,24 @@ def list_deadlocks(target: Target, run_id: int, kind: str | None = None) -> Dead
                                  subkind=h.subkind) for h in heads)
     return DeadlockList(run=run, kind_filter=kind, deadlocks=rows, distribution=counts.by_kind,
                         outcomes=counts.by_outcome)
+
+
+def _need_trace(conn: Any, run: Any, *, fired_rules: bool, counts: load.Outcomes | None = None) -> None:
+    """Refuse, saying what is missing and how to get it, when the run's trace level did not store what
+    is needed: the deadlock snapshots (every audit), and the fired rules (explaining an iteration)."""
+    level, config = load.stored_run(conn, run.id)
+    if keeps_fired_rules(level) or (not fired_rules and keeps_deadlocks(level)):
+        return
+    command = rerun_command(config) if isinstance(config, dict) else None
+    again = (f"`{command}`" if command is not None
+             else f"`truss-des run --config FILE --seed {run.seed}`, FILE holding its configuration (runs.config)")
+    told = ""
+    if counts is not None and counts.by_kind:
+        told = (f" (its iteration rows record {sum(counts.by_kind.values())} deadlocks by kind: "
+                + ", ".join(f"{k} {n}" for k, n in counts.by_kind.items()) + ")")
+    raise TraceNotStored(
+        f"run {run.id} was stored with --trace {stored_level(level)}: {NOT_STORED[stored_level(level)]}{told}; "
+        f"re-run it with {again} — the same run, bit for bit, with its full trace — or wait for `truss-des replay`")
 
 
 def _check_kind(kind: str | None) -> None:

@@ -44,6 +44,12 @@ def run_info(conn: Connection, run_id: int) -> RunInfo:
                    deadlock_period=row.deadlock_period, iterations=stored, zero_strength=zero)
 
 
+def stored_run(conn: Connection, run_id: int) -> tuple[str | None, dict]:
+    """The run's ``trace_level`` (NULL: stored before levels existed, in full) and its configuration."""
+    row = conn.execute(select(RUNS.c.trace_level, RUNS.c.config).where(RUNS.c.id == run_id)).first()
+    return (None, {}) if row is None else (row.trace_level, row.config or {})
+
+
 def iteration_row(conn: Connection, run: RunInfo, number: int) -> Any:
     row = conn.execute(select(ITERATIONS).where(ITERATIONS.c.run_id == run.id,
                                                 ITERATIONS.c.number == number)).first()

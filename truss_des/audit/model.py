@@ -35,6 +35,11 @@ class AuditError(Exception):
     """
 
 
+class TraceNotStored(AuditError):
+    """The run was stored at a trace level (``--trace iterations`` or ``outcomes``) that does not keep
+    what the audit needs; the message says which part is missing and how to get it (exit code 2)."""
+
+
 @dataclass(frozen=True)
 class RunInfo:
     """The run an audited iteration belongs to: the parameters that explain its behaviour."""

@@ -109,6 +109,10 @@ class Run(Base):
     config_fingerprint: Mapped[str] = mapped_column(String(32))
     package_version: Mapped[str] = mapped_column(String(64))
     git_commit: Mapped[str | None] = mapped_column(String(64))
+    # how much of the run is stored: full, iterations or outcomes (truss_des.trace); NULL = stored before
+    # levels existed, i.e. full. Declared here, before the summary columns (tests/test_vocabulary.py); in a
+    # database migrated by 0005 it is the table's last column, which no query depends on
+    trace_level: Mapped[str | None] = mapped_column(String(16))
     started_at: Mapped[datetime]
     finished_at: Mapped[datetime | None]
     wall_time: Mapped[float | None] = mapped_column(Double)
@@ -147,6 +151,9 @@ class Iteration(Base):
     beams_placed: Mapped[int] = mapped_column(Integer)
     vertices_connected: Mapped[int] = mapped_column(Integer)
     simpy_events: Mapped[int] = mapped_column(Integer)
+    # the deadlock's sub-kind (deadlocks.subkind), here too so that a run stored at trace level
+    # "outcomes", which has no deadlocks rows, keeps it; NULL for iterations stored before revision 0005
+    deadlock_subkind: Mapped[str | None] = mapped_column(String(16))
 
 
 class FiredRule(Base):

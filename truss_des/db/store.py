@@ -49,6 +49,7 @@ from truss_des.db.models import (
 from truss_des.db.writer import TraceWriter
 from truss_des.errors import StoreError
 from truss_des.sim.records import SUMMARY_COLUMNS, IterationRecord, RunSummary, summary_columns
+from truss_des.trace import DEFAULT_TRACE, check_trace
 
 
 def _now() -> datetime:
@@ -95,7 +96,10 @@ def effective_deadlock_period(config: Config) -> int:
 
 
 class RunStore:
-    """Runs, their iterations and traces in one database; use through :func:`open_store`."""
+    """Runs, their iterations and traces in one database; use through :func:`open_store`.
+
+    Every run it stores is stored at the store's trace level (``trace``, :mod:`truss_des.trace`),
+    recorded in ``runs.trace_level``; its writer leaves out the rows the level does not keep."""
 
     def __init__(self, database: Database, connection: Connection, closer: contextlib.ExitStack,
                  writer: TraceWriter, background: BackgroundWriter | None = None) -> None:
@@ -105,6 +109,7 @@ class RunStore:
         self._closer = closer  # leaves the Database.connect() block: closes the connection, disposes the engine
         self._writer = writer
         self._background = background
+        self.trace = writer.trace
 
     # -- plumbing -------------------------------------------------------------------------------
 
@@ -178,7 +183,7 @@ class RunStore:
         values = dict(
             sweep_id=sweep_id, run_key=run_key, status="running", **run_columns(config), config=config.to_dict(),
             config_fingerprint=config.fingerprint(), package_version=package_version(), git_commit=git_commit(),
-            started_at=_now(),
+            started_at=_now(), trace_level=self.trace,
         )
         with self._transaction("starting a run in") as conn:
             if run_key is not None:
@@ -348,7 +353,7 @@ def mark_interrupted_in(target: Target, run_keys: Iterable[str]) -> int:
 
 
 def open_store(target: Target, *, batch_rows: int | None = None, batch_seconds: float | None = None,
-               background: bool = False) -> RunStore:
+               background: bool = False, trace: str = DEFAULT_TRACE) -> RunStore:
     """Open (creating at the current schema if new) the database ``target`` for storing runs.
 
     ``target`` is a :class:`~truss_des.db.database.Database`, a SQLite file path or any SQLAlchemy URL.
@@ -360,7 +365,11 @@ def open_store(target: Target, *, batch_rows: int | None = None, batch_seconds: 
     50 000 rows or 2 s) so the writer works while the run goes on. It is a speed-up, not a
     requirement: an in-memory SQLite database (which no other process can see), or a writer process
     that cannot be started, gives the in-process writer.
+
+    ``trace`` is the level its runs are stored at (``full``, ``iterations`` or ``outcomes``; see
+    :mod:`truss_des.trace`); an unknown level is a ConfigError before the database is opened.
     """
+    trace = check_trace(trace)
     database = Database.of(target)
     use_background = background and not database.in_memory
     if batch_rows is None:
@@ -378,4 +387,4 @@ def open_store(target: Target, *, batch_rows: int | None = None, batch_seconds: 
         except BaseException:  # a KeyboardInterrupt while it started (it stopped its child)
             closer.close()
             raise
-    return RunStore(database, connection, closer, TraceWriter(batch_rows, batch_seconds), writer)
+    return RunStore(database, connection, closer, TraceWriter(batch_rows, batch_seconds, trace), writer)

@@ -11,6 +11,12 @@ per-row cost of executemany by amortising statement reset and the GIL round trip
 A batch only ever holds whole iterations, and a batch is written in one transaction, so a crash or
 Ctrl-C leaves no half-written iteration: what is in the database is exactly the iterations that
 completed, and the run's status says how far it got.
+
+Trace levels (:mod:`truss_des.trace`) are applied in :meth:`TraceWriter.add`, where a record becomes
+an entry: at ``iterations`` an entry carries no fired-rule columns, at ``outcomes`` no deadlock or wait
+rows either. What a level leaves out is never built, never pickled to a background writer and never
+written, so a lower level saves time as well as space; :func:`write_entries` writes whatever an entry
+holds and needs to know no level.
 """
 
 from __future__ import annotations
@@ -24,10 +30,11 @@ from sqlalchemy import Connection, insert
 from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration
 from truss_des.sim import records
 from truss_des.sim.records import IterationRecord
+from truss_des.trace import DEFAULT_TRACE, check_trace, keeps_deadlocks, keeps_fired_rules
 
 FIRED_COLUMNS = ("run_id", "iteration", *records.FIRED_COLUMNS)  # the key, then the trace's columns in FiredRule order
 ITERATION_COLUMNS = ("run_id", "number", "outcome", "steps", "fired_count", "deadlock_kind", "beams_placed",
-                     "vertices_connected", "simpy_events")
+                     "vertices_connected", "simpy_events", "deadlock_subkind")
 DEADLOCK_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason", "subkind")
 WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", "holding", "task",
                 "waiting_for", "target", "since", "blocked_by")
@@ -35,10 +42,18 @@ WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", 
 ROWS_PER_STATEMENT = 100
 
 
+NO_FIRED: tuple[tuple, ...] = ()  # an entry's fired-rule columns at a level that stores none
+
+
 def iteration_row(run_id: int, record: IterationRecord) -> tuple:
-    kind = record.deadlock.kind.value if record.deadlock is not None else None
+    """The iteration's row; its deadlock's kind and sub-kind are on it at every trace level."""
+    deadlock = record.deadlock
+    kind = subkind = None
+    if deadlock is not None:
+        kind = deadlock.kind.value
+        subkind = deadlock.subkind.value if deadlock.subkind is not None else None
     return (run_id, record.number, record.outcome.value, record.steps, record.fired_count, kind,
-            record.beams_placed, record.vertices_connected, record.simpy_events)
+            record.beams_placed, record.vertices_connected, record.simpy_events, subkind)
 
 
 def fired_rows(run_id: int, record: IterationRecord) -> list[tuple]:
@@ -71,11 +86,16 @@ def _placeholder(paramstyle: str) -> str | None:
 
 
 class TraceWriter:
-    """Buffers whole iterations and writes them in bulk; the caller owns the transaction."""
+    """Buffers whole iterations and writes them in bulk; the caller owns the transaction.
 
-    def __init__(self, batch_rows: int = 50_000, batch_seconds: float = 2.0) -> None:
+    ``trace`` is the level (:mod:`truss_des.trace`): which of a record's rows are kept at all."""
+
+    def __init__(self, batch_rows: int = 50_000, batch_seconds: float = 2.0, trace: str = DEFAULT_TRACE) -> None:
         self.batch_rows = batch_rows
         self.batch_seconds = batch_seconds
+        self.trace = check_trace(trace, "trace level")
+        self._fired = keeps_fired_rules(self.trace)
+        self._deadlocks = keeps_deadlocks(self.trace)
         self._pending: list[tuple[tuple, tuple[tuple, ...], list[tuple], list[tuple]]] = []
         self._pending_rows = 0
         self._since = time.monotonic()
@@ -85,11 +105,16 @@ class TraceWriter:
 
         Its fired rules stay columns until :func:`write_entries` makes them rows: columns are what
         a background writer is sent (much cheaper to pickle than rows), and it builds the rows on
-        its own core.
+        its own core. Below ``full`` the rows the level leaves out are not built at all; a batch then
+        counts the rows it does write.
         """
-        heads, waits = deadlock_rows(run_id, record)
-        self._pending.append((iteration_row(run_id, record), record.fired_columns, heads, waits))
-        self._pending_rows += record.fired_count
+        heads, waits = deadlock_rows(run_id, record) if self._deadlocks else ([], [])
+        if self._fired:
+            self._pending.append((iteration_row(run_id, record), record.fired_columns, heads, waits))
+            self._pending_rows += record.fired_count
+        else:
+            self._pending.append((iteration_row(run_id, record), NO_FIRED, heads, waits))
+            self._pending_rows += 1 + len(heads) + len(waits)
 
     @property
     def pending(self) -> int:
@@ -131,7 +156,8 @@ def write_entries(connection: Connection,
     if not entries:
         return 0
     iterations = [entry[0] for entry in entries]
-    fired = list(chain.from_iterable(rows_of(row[0], row[1], columns) for row, columns, _, _ in entries))
+    fired = list(chain.from_iterable(rows_of(row[0], row[1], columns) for row, columns, _, _ in entries
+                                     if columns))  # an entry of a level without fired rules holds NO_FIRED
     heads = list(chain.from_iterable(entry[2] for entry in entries))
     waits = list(chain.from_iterable(entry[3] for entry in entries))
     bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations, rows_per_statement=1)

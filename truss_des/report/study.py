@@ -50,6 +50,7 @@ from truss_des.report import effects as effect_tables
 from truss_des.report import figures
 from truss_des.report.effects import NOT_TESTED
 from truss_des.report.summary import ReportError, Selection, flatten, post_hoc_convergence, summarize
+from truss_des.trace import stored_level
 
 STUDIES = ("reproduction",)
 SWEEP_PREFIX = "reproduction"  # the presets reproduction and reproduction-smoke
@@ -82,6 +83,7 @@ class StudyData:
     replayed: int = 0
     db_bytes: int | None = None
     frozen_recorded: bool = False  # the database has runs.frozen_at (later versions)
+    trace: str = "full"  # the trace level its runs were stored at (truss_des.trace), when they share one
 
     @property
     def trained(self) -> pd.DataFrame:
@@ -201,9 +203,11 @@ def load_study(url: Target, sweep_id: int | None = None, window: int = TOLERANT[
     runs, replayed = _tolerant(url, runs, window, tolerance, progress)
     path = url.sqlite_path
     size = path.stat().st_size if path is not None and path.exists() else None
+    levels = {stored_level(None if pd.isna(v) else v) for v in runs["trace_level"]} if "trace_level" in runs else set()
+    trace = levels.pop() if len(levels) == 1 else "full"
     return StudyData(chosen, name, spec, runs, readings, felt,
                      effect_tables.value_order(runs[runs["trained"]], readings, order), window, tolerance,
-                     skipped, replayed, size, frozen_recorded)
+                     skipped, replayed, size, frozen_recorded, trace)
 
 
 def _tolerant(url, runs: pd.DataFrame, window: int, tolerance: float,
@@ -664,13 +668,19 @@ def _toml_key(key: Any) -> str:
     return text if text.replace("_", "").replace("-", "").isalnum() and text.isascii() else json.dumps(text)
 
 
-def spec_toml(name: str, spec: Mapping[str, Any], sweep_id: int) -> str:
-    """The stored sweep as a sweep file: ``truss-des sweep --config`` on it plans exactly the stored runs."""
+def spec_toml(name: str, spec: Mapping[str, Any], sweep_id: int, trace: str = "full") -> str:
+    """The stored sweep as a sweep file: ``truss-des sweep --config`` on it plans exactly the stored runs.
+
+    ``trace`` is the level the runs were stored at; it is not part of the stored spec (it does not change
+    which runs a sweep is), so it is written from the runs, lest the file store a study of thousands of
+    runs in full."""
     base = spec.get("base", {})
     lines = [f"# Sweep {sweep_id} {name!r} as stored in the database, every base field resolved (written by",
              "# `truss-des report --study reproduction`; the shipped preset may have changed since).",
              f"name = {_toml_value(name)}", f"seeds = {_toml_value(spec.get('seeds', 1))}",
              f"root_seed = {_toml_value(spec.get('root_seed', 0))}"]
+    if trace != "full":
+        lines.append(f"trace = {_toml_value(trace)}  # how much of each run was stored (docs/schema.md)")
     lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in base.items() if v is not None and not isinstance(v, Mapping)]
     for section, table in base.items():
         if isinstance(table, Mapping):
@@ -756,7 +766,7 @@ def write_study(url: Target, out: str | Path, *, study: str = "reproduction", sw
             files.append(out / name)
         files += figures.save(claims_map(data, claims), out / "claims_map")
         files.append(_write_text(out / "configs" / f"{data.sweep_name}.toml",
-                                 spec_toml(data.sweep_name, data.spec, data.sweep_id)))
+                                 spec_toml(data.sweep_name, data.spec, data.sweep_id, data.trace)))
         files.append(_write_text(out / "run.sh", run_sh(data)))
         (out / "run.sh").chmod(0o755)
         files.append(_write_text(out / "README.md", readme_text(data, table, claims, effects,

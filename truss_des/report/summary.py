@@ -32,9 +32,11 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from sqlalchemy import and_, func, select
 
 from truss_des.db import loaders
-from truss_des.db.database import Database, Target
+from truss_des.db.database import Database, Target, reading
+from truss_des.db.models import Deadlock, Iteration
 from truss_des.sim.learner import first_convergence
 from truss_des.vocabulary import DEADLOCK_KIND_COLUMNS, METHODS
 
@@ -256,12 +258,15 @@ SUBKIND_COLUMNS = ("method", "hosv", "kind", "subkind", "deadlocks", "share", "r
 def deadlock_subkinds(url: str | Path | URL, selection: Selection) -> pd.DataFrame:
     """Deadlocks per method x HOSVs x kind x sub-kind, with the share of the cell's deadlocks.
 
-    A separate table (``deadlock_subkinds.csv``) so that ``summary.csv`` keeps its columns. Deadlocks
-    stored before schema revision 0004 have no sub-kind and are counted as ``unrecorded``
-    (``truss-des audit`` derives it for one deadlock from its stored waits).
+    A separate table (``deadlock_subkinds.csv``) so that ``summary.csv`` keeps its columns. Read from the
+    iteration rows, which every trace level stores (``iterations.deadlock_kind`` and, since schema revision
+    0005, ``iterations.deadlock_subkind``), so runs stored with ``--trace outcomes`` — no ``deadlocks`` rows —
+    count too; an iteration stored before 0005 takes the sub-kind of its ``deadlocks`` row. Deadlocks stored
+    before revision 0004 have no sub-kind and are counted as ``unrecorded`` (``truss-des audit`` derives it
+    for one deadlock from its stored waits).
     """
     ids = [int(i) for i in selection.runs["id"]]
-    deadlocks = loaders.load_deadlocks(url, run_id=ids)[["run_id", "kind", "subkind"]]
+    deadlocks = _deadlock_iterations(url, ids)
     cells = selection.runs[["id", "method", "hosv"]].rename(columns={"id": "run_id"})
     data = deadlocks.merge(cells, on="run_id")
     if data.empty:
@@ -273,6 +278,25 @@ def deadlock_subkinds(url: str | Path | URL, selection: Selection) -> pd.DataFra
     table["share"] = (table["deadlocks"] / totals).round(4)
     table["hosv"] = table["hosv"].astype(int)
     return table[list(SUBKIND_COLUMNS)].sort_values(["method", "hosv", "kind", "subkind"]).reset_index(drop=True)
+
+
+def _deadlock_iterations(url: str | Path | URL, ids: list[int]) -> pd.DataFrame:
+    """``run_id, kind, subkind`` of every deadlocked iteration of the runs ``ids``, from the iteration rows
+    (the sub-kind from ``deadlocks.subkind`` where the iteration row has none: stored before 0005)."""
+    its, heads = Iteration.__table__, Deadlock.__table__
+    frames = []
+    with reading(url) as connection:
+        for start in range(0, len(ids), 500):
+            query = (select(its.c.run_id, its.c.deadlock_kind.label("kind"),
+                            func.coalesce(its.c.deadlock_subkind, heads.c.subkind).label("subkind"))
+                     .select_from(its.outerjoin(heads, and_(heads.c.run_id == its.c.run_id,
+                                                            heads.c.iteration == its.c.number)))
+                     .where(its.c.run_id.in_(ids[start:start + 500]), its.c.deadlock_kind.is_not(None))
+                     .order_by(its.c.run_id, its.c.number))
+            frames.append(pd.read_sql(query, connection))
+    if not frames:
+        return pd.DataFrame(columns=["run_id", "kind", "subkind"])
+    return pd.concat(frames, ignore_index=True)
 
 
 def subkinds_markdown(table: pd.DataFrame) -> str:

@@ -3,12 +3,13 @@
 A sweep is the product of a ``[grid]`` table — dotted configuration field → list of values, any field
 of :class:`~truss_des.config.Config` (``learning.method``, ``hosv``, ``learning.G``,
 ``iteration.deadlock_period``, ``space.bay_capacity``, ...) — times ``seeds`` replicates, every point
-laid over one base configuration. The file format is a run configuration plus four sweep keys, so a
+laid over one base configuration. The file format is a run configuration plus five sweep keys, so a
 ``run.toml`` becomes a sweep by adding a ``[grid]`` table::
 
     name = "team-size"      # optional label stored with the sweep
     seeds = 5               # replicates per grid point
     root_seed = 0           # every run seed derives from it (truss_des.sweep.seeds)
+    trace = "iterations"    # optional: how much of each run is stored (truss_des.trace); default "full"
     [learning]
     G = 0.5                 # the base configuration: any run field
     [grid]
@@ -53,8 +54,9 @@ from typing import Any
 from truss_des.config import Config, ConfigError, build_config, merge, parse_override, read_toml
 from truss_des.sweep.keys import run_key
 from truss_des.sweep.seeds import check_replicates, check_root_seed, replicate_seed
+from truss_des.trace import DEFAULT_TRACE, check_trace
 
-SWEEP_KEYS = ("name", "seeds", "root_seed", "grid")
+SWEEP_KEYS = ("name", "seeds", "root_seed", "grid", "trace")
 PRESETS = ("paper", "smoke", "reproduction", "reproduction-smoke")
 MAX_RUNS = 1_000_000
 
@@ -69,10 +71,13 @@ class SweepSpec:
     seeds: int
     root_seed: int
     cases: tuple[dict[str, tuple[Any, ...]], ...] = ()
+    trace: str = DEFAULT_TRACE  # how much of each run is stored (truss_des.trace): not the sweep's identity
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form stored with the sweep; the database fingerprints it to find the sweep again.
-        ``cases`` appears only when there are some, so a sweep without cases keeps its stored form."""
+        ``cases`` appears only when there are some, so a sweep without cases keeps its stored form.
+        ``trace`` is left out: it says what is stored, not which runs the sweep is, so a sweep started
+        at one level resumes at another (each run records its own level in ``runs.trace_level``)."""
         data = {"base": self.base, "grid": {k: list(v) for k, v in self.grid.items()},
                 "seeds": self.seeds, "root_seed": self.root_seed}
         if self.cases:
@@ -238,11 +243,13 @@ def build_spec(
     seeds: int | None = None,
     root_seed: int | None = None,
     name: str | None = None,
+    trace: str | None = None,
 ) -> SweepSpec:
     """Validate a sweep mapping (from a file or preset) with command-line additions that win over it.
 
     ``grid`` entries replace the file's entries for the same parameter; ``sets`` (``field=value``)
-    change the base configuration. Every grid value and every grid point is checked with
+    change the base configuration; ``trace`` (``--trace``) wins over the file's ``trace`` key. Every grid
+    value and every grid point is checked with
     :func:`build_config`, so an invalid sweep raises :class:`ConfigError` before anything runs.
     """
     data = dict(data or {})
@@ -252,6 +259,8 @@ def build_spec(
     file_grid = dict(file_grid)
     file_cases = file_grid.pop("cases", None)
     file_name, file_seeds, file_root = data.pop("name", "sweep"), data.pop("seeds", 1), data.pop("root_seed", 0)
+    file_trace = data.pop("trace", DEFAULT_TRACE)
+    level = check_trace(file_trace, "trace") if trace is None else check_trace(trace, "--trace")
     label = file_name if name is None else name
     if not isinstance(label, str) or not label.strip():
         raise ConfigError(f"name: must be a non-empty string (got {label!r})")
@@ -268,7 +277,7 @@ def build_spec(
         checked[dotted] = _check_values(dotted, values)
     cases = _check_cases(file_cases, set(checked)) if file_cases is not None else ()
     base = _validate_base(data)
-    spec = SweepSpec(label.strip(), base, checked, replicates, root, cases)
+    spec = SweepSpec(label.strip(), base, checked, replicates, root, cases, level)
     if spec.size > MAX_RUNS:
         raise ConfigError(f"grid: {spec.size} runs is more than the limit of {MAX_RUNS}; split the sweep")
     _validate_points(spec)

@@ -147,14 +147,18 @@ def run_sweep(
         raise ConfigError("transport 'file' needs the workers on this machine; use 'bytes' with Dask")
     from truss_des.db.store import open_store
 
-    with pool, open_store(database) as store, tempfile.TemporaryDirectory(prefix="truss-des-sweep-") as scratch:
+    # the store of this process stores at the sweep's level what it stores itself (the 'records' transport,
+    # the local executor); workers get the level in their RunTask, and a run file merged here carries it
+    with (pool, open_store(database, trace=spec.trace) as store,
+          tempfile.TemporaryDirectory(prefix="truss-des-sweep-") as scratch):
         sweep_id = store.begin_sweep(spec.name, spec.to_dict(), spec.root_seed)
         the_plan = plan(spec, store)
         report = SweepReport(the_plan, sweep_id, pool.name, pool.workers)
         if on_plan is not None:
             on_plan(the_plan)
         by_key = {run.key: run for run in the_plan.todo}
-        tasks = [RunTask(run.key, run.config, sweep_id, mode, database if mode == "direct" else None, scratch)
+        tasks = [RunTask(run.key, run.config, sweep_id, mode, database if mode == "direct" else None, scratch,
+                         spec.trace)
                  for run in longest_first(the_plan.todo)]
         deliver = _Delivery(store, sweep_id, by_key, Path(scratch))
         fn = partial(compute, store=store) if executor == "local" else compute
@@ -232,7 +236,7 @@ class _Delivery:
 
                         if runs_in(part) != 1:
                             continue  # the worker was stopped before it began the run
-                        task = RunTask(key, self.runs[key].config, self.sweep_id, "file")
+                        task = RunTask(key, self.runs[key].config, self.sweep_id, "file", trace=self.store.trace)
                         self._merge(task, RunOutcome(key, "interrupted", None, 0.0, 0, 0, part=str(part)), task.config)
                     except (Exception, KeyboardInterrupt):  # noqa: BLE001 - see the docstring
                         continue

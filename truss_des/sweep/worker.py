@@ -56,6 +56,9 @@ class RunTask:
     transport: str
     db: Database | None = None  # for 'direct': the database the worker writes to (it pickles)
     scratch: str | None = None  # for 'file': the sweep's scratch directory (same machine)
+    # the sweep's trace level (truss_des.trace): the worker's own store leaves out what it does not keep,
+    # so a run file ('file', 'bytes') or a worker's own writes ('direct') hold only the level's rows
+    trace: str = "full"
 
 
 @dataclass(frozen=True)
@@ -158,7 +161,7 @@ def _compute(task: RunTask, store) -> RunOutcome:
             return _run(task, store)
         from truss_des.db.store import open_store
 
-        with open_store(task.db) as own:
+        with open_store(task.db, trace=task.trace) as own:
             if own.completed_run_keys([task.key]):
                 # a retry of a run whose worker stored it and then died before reporting back:
                 # it is in the database already, exactly once; say so instead of failing on the key
@@ -184,7 +187,7 @@ def _run_into_file(task: RunTask, folder: Path, keep: bool) -> RunOutcome:
 
     part = _new_part(folder, task.key)
     try:
-        with open_store(str(part)) as own:  # the main database's sweep row is not in this file
+        with open_store(str(part), trace=task.trace) as own:  # the main database's sweep row is not in this file
             outcome = _run(task, own, sweep_id=None)
     except KeyboardInterrupt:
         if not keep:
