@@ -26,6 +26,10 @@ was busy with the child, which cost more than SQLite did. So messages are queued
 with non-blocking ``send``/``recv`` at each store call (a queue that grows beyond
 ``MAX_QUEUED_BYTES`` waits for the child). The simulation never waits for the child to start up.
 
+Trace levels: the child is sent the store's entries as :class:`~truss_des.db.writer.TraceWriter` built them,
+so at a level below ``full`` (:mod:`truss_des.trace`) the rows it leaves out are neither pickled nor sent;
+the child writes whatever an entry holds and never needs to know the level.
+
 Interruptions: the main process alone decides what SIGINT and SIGTERM mean (:mod:`truss_des.stopping`
 says what each process does with them). The child runs in a session
 of its own, so a Ctrl-C in the terminal or a ``kill -TERM -<pgid>`` of the command's process group never
