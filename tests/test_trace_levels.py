@@ -276,7 +276,7 @@ def test_migration_0005_goes_down_to_0004_and_up_again(tmp_path, request, backen
     engine = create_engine(url)
     try:
         with engine.connect() as connection:
-            assert migrate.current(connection) == "0005"
+            assert migrate.current(connection) == migrate.head()
             assert connection.execute(text("SELECT trace_level FROM run_summary")).scalar_one() == "outcomes"
             subkinds = connection.execute(text("SELECT count(deadlock_subkind) FROM iterations")).scalar_one()
             assert subkinds > 0
