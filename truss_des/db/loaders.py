@@ -12,7 +12,7 @@ from collections.abc import Iterable
 from typing import Any
 
 import pandas as pd
-from sqlalchemy import Table, select
+from sqlalchemy import Table, bindparam, select, text
 
 from truss_des.db.database import Target, reading
 from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength, Sweep
@@ -80,5 +80,31 @@ def load_rules(url: Target, run_id: Any = None, *, hosv: Any = None, **filters: 
     return _load(url, RuleStrength.__table__, dict(run_id=run_id, hosv=hosv, **filters))
 
 
+# the views of migrations 0002-0006 (docs/schema.md, *Views*) and the order their rows come in
+VIEW_ORDER = {
+    "run_summary": ("run_id",), "learning_curve": ("run_id", "iteration"), "deadlock_kinds": ("method", "hosv", "kind"),
+    "rule_usage": ("run_id", "hosv", "rule_id"), "firing_candidates": ("run_id", "iteration", "hosv", "order_i"),
+    "deadlock_penalty": ("run_id", "iteration"), "rule_saturation": ("run_id", "hosv", "iteration"),
+    "frozen_runs": ("run_id",),
+}
+
+
+def load_view(url: Target, name: str, run_id: Any = None) -> pd.DataFrame:
+    """A documented view, e.g. ``load_view(db, "deadlock_penalty", run_id=[3, 4])``; ``run_id`` narrows
+    it (the mechanism views read the fired-rule trace: give run ids on big databases)."""
+    if name not in VIEW_ORDER:
+        raise ValueError(f"no view {name!r}; views: {', '.join(VIEW_ORDER)}")
+    sql = f"SELECT * FROM {name}"  # name is one of VIEW_ORDER's: nothing from the caller reaches the SQL
+    params: dict[str, Any] = {}
+    if run_id is not None:
+        sql += " WHERE run_id IN :ids"
+        params["ids"] = list(run_id) if isinstance(run_id, (list, tuple, set, frozenset)) else [run_id]
+    query = text(sql + " ORDER BY " + ", ".join(VIEW_ORDER[name]))
+    if params:
+        query = query.bindparams(bindparam("ids", expanding=True))
+    with reading(url) as connection:
+        return pd.read_sql(query, connection, params=params or None)
+
+
 __all__ = ["load_sweeps", "load_runs", "load_iterations", "load_fired_rules", "load_deadlocks", "load_waits",
-           "load_rules"]
+           "load_rules", "load_view"]
