@@ -2,8 +2,8 @@
 
 The study (:mod:`truss_des.report.study`) stores runs at trace level ``outcomes``: enough for the claims,
 not for *why* they hold or fail. A small companion sweep at ``--trace full``
-(``results/reproduction/configs/mechanism.toml``: every method × firing × sequence × zero-strength
-handling at 7 HOSVs, one seed, 200 iterations) answers that through the views of migration 0006
+(the preset ``reproduction-mechanism``: every method × firing × sequence × zero-strength handling at 7
+HOSVs, one seed, 200 iterations) answers that through the views of migration 0006
 (docs/schema.md, *Views*):
 
 * where the deadlock penalty lands: the share of the penalty of methods (a)-(e) that falls on real
@@ -110,7 +110,8 @@ def mechanism_text(db: Any) -> str:
     cde = every_all[every_all["method"].isin(["c", "d", "e"])]
     lines = [
         "# The mechanism in numbers", "",
-        f"From {len(runs)} runs stored with `--trace full` (`configs/mechanism.toml`), through the views "
+        f"From {len(runs)} runs stored with `--trace full` (`truss-des sweep --preset reproduction-mechanism`: every "
+        "method × firing mode × sequence × zero-strength handling at 7 HOSVs, one seed, 200 iterations), through the views "
         "`deadlock_penalty`, `rule_saturation` and `frozen_runs` (docs/schema.md). Written by "
         "`python -m truss_des.report.mechanism`; every number is computed from that database.", "",
         "## Where the deadlock penalty lands", "",
