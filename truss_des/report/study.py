@@ -629,7 +629,7 @@ def readme_text(data: StudyData, table: pd.DataFrame, claims: pd.DataFrame, effe
              f"{len(data.readings)} readings", "",
              "Written by `truss-des report --study reproduction` from the database; every sentence below is "
              "computed from `claims.csv`, `configurations.csv` and `effects.csv`. A *configuration* is one "
-             "combination of reading values (open choices of the model, SPEC.md and docs/model.md); "
+             "combination of reading values (open choices of the model, docs/model.md); "
              "`claims_map.png` shows each configuration's verdicts.", "", "## Verdict", ""]
     lines += _verdict_lines(data, claims) + [""] + _claim_lines(data, claims) + [""]
     lines += ["## Which readings reproduce which claims", "",
