@@ -672,7 +672,10 @@ def readme_text(data: StudyData, table: pd.DataFrame, claims: pd.DataFrame, effe
               "- `effects.csv` — `kind = alone`: reading, pairs, flips, up, down; `kind = pair`: reading × other, "
               "squares, interacting, joint_only, joint_at; per claim and criterion.",
               "- `claims_map.png` / `.svg`; `configs/` — the sweep as stored, as a sweep file; `run.sh` — the "
-              "commands above.", ""]
+              "commands above.",
+              "- `mechanism.md` — why, in numbers: where the deadlock penalty lands, saturation, freezing "
+              "(`python -m truss_des.report.mechanism`, from the companion sweep `--preset reproduction-mechanism` "
+              "stored with its whole trace; the report leaves the file as it is).", ""]
     return "\n".join(lines)
 
 
@@ -734,7 +737,10 @@ def commands(data: StudyData, out_shown: str) -> list[str]:
     """The commands that regenerate the directory, from the repository root (what ``run.sh`` runs)."""
     return [f"{out_shown}/run.sh repro.db        # or, step by step:",
             f"truss-des sweep --config {out_shown}/configs/{data.sweep_name}.toml --db repro.db --workers 2 --quiet",
-            f"truss-des report --db repro.db --out {out_shown} --study reproduction{_report_options(data)}"]
+            f"truss-des report --db repro.db --out {out_shown} --study reproduction{_report_options(data)}",
+            "# the mechanism (mechanism.md), from a small companion sweep with the whole trace:",
+            "truss-des sweep --preset reproduction-mechanism --db mech.db --workers 2 --quiet",
+            f"python -m truss_des.report.mechanism --db mech.db --out {out_shown}/mechanism.md"]
 
 
 def run_sh(data: StudyData) -> str:
@@ -745,12 +751,17 @@ def run_sh(data: StudyData) -> str:
         f"# the sweep file configs/{data.sweep_name}.toml, then the report. The sweep resumes: run it again after an",
         "# interruption and stored runs are reused. The database is not committed.",
         "#",
-        "#   run.sh [DB]      (DB default: repro.db in the working directory; WORKERS=N processes, default 2)",
+        "#   run.sh [DB [MECH_DB]]   (defaults: repro.db and mech.db in the working directory; WORKERS=N",
+        "#                           processes, default 2)",
         "set -euo pipefail",
         'here="$(cd "$(dirname "$0")" && pwd)"',
         'db="${1:-repro.db}"',
         f'truss-des sweep --config "$here/configs/{data.sweep_name}.toml" --db "$db" --workers "${{WORKERS:-2}}" --quiet',
         f'truss-des report --db "$db" --out "$here" --study reproduction{_report_options(data)}',
+        "# the mechanism (mechanism.md): a companion sweep with the whole trace (truss_des/report/mechanism.py)",
+        'mech="${2:-mech.db}"',
+        'truss-des sweep --preset reproduction-mechanism --db "$mech" --workers "${WORKERS:-2}" --quiet',
+        'python -m truss_des.report.mechanism --db "$mech" --out "$here/mechanism.md"',
     ]) + "\n"
 
 
