@@ -50,6 +50,17 @@ def pg_schema_url() -> Iterator[URL]:
         admin.dispose()
 
 
+def backend_url(backend: str, tmp_path, request) -> str | URL:
+    """A fresh database of ``backend`` ("sqlite": a file under ``tmp_path``; "postgresql": a private schema,
+    dropped when the test ends): for tests parametrised over both, such as the migration round trips."""
+    if backend == "sqlite":
+        return f"sqlite:///{tmp_path / 'm.db'}"
+    schemas = pg_schema_url()
+    url = next(schemas)
+    request.addfinalizer(lambda: next(schemas, None))
+    return url
+
+
 @pytest.fixture
 def pg_url() -> Iterator[URL]:
     yield from pg_schema_url()

@@ -348,17 +348,12 @@ def test_migration_0003_goes_down_to_0002_and_up_again(tmp_path, request, backen
     """0003 adds runs.frozen_at and shows it in run_summary; its downgrade restores 0002's table and view
     with the rows kept, and upgrading again gives NULL (a run stored before 0003 has no frozen_at)."""
     from alembic import command
-    from db_support import pg_schema_url
+    from db_support import backend_url
     from sqlalchemy import create_engine, inspect, text
 
     from truss_des.db import migrate
 
-    if backend == "sqlite":
-        url = f"sqlite:///{tmp_path / 'm.db'}"
-    else:
-        schemas = pg_schema_url()
-        url = next(schemas)
-        request.addfinalizer(lambda: next(schemas, None))
+    url = backend_url(backend, tmp_path, request)
     rules = tmp_path / "builder.toml"
     rules.write_text(BUILDER_FILE)
     with open_store(url) as store:

@@ -15,7 +15,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from db_support import VOLATILE, dump, pg_schema_url, pg_url, small_config  # noqa: F401 - pg_url is a fixture
+from db_support import VOLATILE, backend_url, dump, pg_schema_url, pg_url, small_config  # noqa: F401 - pg_url is a fixture
 from sqlalchemy import create_engine, inspect, text
 from sweep_support import _plain, stored_runs, stored_trace, tiny_spec
 from typer.testing import CliRunner
@@ -265,12 +265,7 @@ def test_migration_0005_goes_down_to_0004_and_up_again(tmp_path, request, backen
 
     from truss_des.db import migrate
 
-    if backend == "sqlite":
-        url = f"sqlite:///{tmp_path / 'm.db'}"
-    else:
-        schemas = pg_schema_url()
-        url = next(schemas)
-        request.addfinalizer(lambda: next(schemas, None))
+    url = backend_url(backend, tmp_path, request)
     with open_store(url, trace="outcomes") as store:
         execute(small_config(), store)
     engine = create_engine(url)
