@@ -4,7 +4,7 @@ An iteration (section 3.3) starts with every HOSV and every beam at the JEM and 
 at the first deadlock, or at the step cap. Afterwards each HOSV reinforces its own fired sequence:
 Eq. 1 on completion, the configured method of Fig. 3 on deadlock (or a reading of issue 12:
 ``learning.positive_on``, ``learning.learner``; docs/model.md). The next iteration starts again
-from the JEM with the learned strengths, unless the run froze (:meth:`LearningRun._frozen`).
+from the JEM with the learned strengths, unless the run froze (:meth:`LearningRun._may_freeze`).
 
 A run is a function of its configuration: every HOSV's generator is spawned from the run's seed
 through ``numpy.random.SeedSequence``, SimPy orders simultaneous events by (time, priority, id),
@@ -307,14 +307,16 @@ class LearningRun:
             yield self.step()
 
     def step(self) -> IterationRecord:
-        """Run and reinforce one iteration; note the run as frozen when it can only repeat it (:meth:`_frozen`)."""
+        """Run and reinforce one iteration; note the run as frozen when it can only repeat it (:meth:`_may_freeze`)."""
         self.iterations += 1
         agents = self.agents
         draws = [agent.draws for agent in agents]
-        strengths = [agent.strengths[:] for agent in agents]
         episode = simulate(self.config, self.truss, agents, self.count_events, self.form)
+        # strengths change only in reinforce(): snapshot them only when the iteration may be a frozen one
+        candidate = self.frozen_at is None and self._may_freeze(episode.outcome, draws)
+        strengths = [agent.strengths[:] for agent in agents] if candidate else None
         fired_columns = reinforce(self.config, episode)
-        if self.frozen_at is None and self._frozen(episode.outcome, draws, strengths):
+        if candidate and all(agent.strengths == before for agent, before in zip(agents, strengths)):
             self.frozen_at = self.iterations
         if episode.outcome is Outcome.COMPLETE:
             self.completed += 1
@@ -331,18 +333,17 @@ class LearningRun:
             vertices_connected=episode.vertices_connected, simpy_events=episode.events,
         )
 
-    def _frozen(self, outcome: Outcome, draws: list[int], strengths: list[list[float]]) -> bool:
-        """Whether the iteration just run will repeat identically forever: the run is frozen.
+    def _may_freeze(self, outcome: Outcome, draws: list[int]) -> bool:
+        """Whether the iteration just simulated can be a frozen one, if reinforcement changes no strength.
 
         An iteration is a function of the agents' strengths and generator states alone (the world is
         rebuilt from the JEM). One that drew no random number from any HOSV's generator (every firing
         had a single candidate or was absorbed) and left every strength as it was leaves both
-        unchanged, so the next iteration is this one again, and so on. A completed one is left to the
-        convergence test (identical completions converge).
+        unchanged, so the next iteration is this one again, and so on: the run is frozen. A completed
+        one is left to the convergence test (identical completions converge).
         """
         return (outcome is not Outcome.COMPLETE
-                and all(agent.draws == before for agent, before in zip(self.agents, draws))
-                and all(agent.strengths == before for agent, before in zip(self.agents, strengths)))
+                and all(agent.draws == before for agent, before in zip(self.agents, draws)))
 
     def rules(self) -> tuple[RuleRecord, ...]:
         return tuple(
