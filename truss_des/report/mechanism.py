@@ -22,16 +22,16 @@ tables as markdown; every number is computed from the database.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from truss_des.config import LearningConfig
 from truss_des.db import loaders
 from truss_des.errors import EXIT_DATABASE, StoreError
-from truss_des.report.summary import flatten
+from truss_des.report.summary import as_dict, flatten
 
 READINGS = ("rules.firing", "learning.sequence", "learning.zero_strength")
 
@@ -40,11 +40,12 @@ def _runs(db: Any) -> pd.DataFrame:
     runs = loaders.load_runs(db, status="complete")
     if runs.empty:
         raise StoreError("the database holds no finished runs: run the mechanism sweep first")
-    flats = [flatten(json.loads(c) if isinstance(c, str) else c) for c in runs["config"]]
+    flats = [flatten(as_dict(c)) for c in runs["config"]]
     for reading in READINGS:
         runs[reading] = [flat.get(reading) for flat in flats]
-    runs["learner"] = [flat.get("learning.learner", "profit-sharing") for flat in flats]
-    return runs[runs["learner"] == "profit-sharing"]
+    trained = LearningConfig.model_fields["learner"].default  # runs stored before the field learned
+    runs["learner"] = [flat.get("learning.learner", trained) for flat in flats]
+    return runs[runs["learner"] == trained]
 
 
 def penalty_table(db: Any, runs: pd.DataFrame) -> pd.DataFrame:

@@ -49,7 +49,7 @@ from truss_des.report import claims as claim_checks
 from truss_des.report import effects as effect_tables
 from truss_des.report import figures
 from truss_des.report.effects import NOT_TESTED
-from truss_des.report.summary import ReportError, Selection, flatten, post_hoc_convergence, summarize
+from truss_des.report.summary import ReportError, Selection, as_dict, flatten, post_hoc_convergence, summarize
 from truss_des.trace import stored_level
 
 STUDIES = ("reproduction",)
@@ -105,10 +105,6 @@ class StudyReport:
 
 # -- reading the database -------------------------------------------------------------------------
 
-def _as_dict(value: Any) -> dict[str, Any]:
-    return json.loads(value) if isinstance(value, str) else dict(value)
-
-
 def choose_sweep(url: Target, sweep_id: int | None) -> tuple[int, str, dict[str, Any]]:
     """The study's sweep: ``sweep_id``, or the only sweep whose name starts with ``reproduction``."""
     sweeps = loaders.load_sweeps(url)
@@ -126,7 +122,7 @@ def choose_sweep(url: Target, sweep_id: int | None) -> tuple[int, str, dict[str,
             raise ReportError(f"the database holds {len(found)} reproduction sweeps; choose one with --sweep ID "
                               f"(sweeps: {listing})")
     row = found.iloc[0]
-    return int(row["id"]), str(row["name"]), _as_dict(row["spec"])
+    return int(row["id"]), str(row["name"]), as_dict(row["spec"])
 
 
 def _spec_keys(spec: Mapping[str, Any]) -> set[str]:
@@ -182,7 +178,7 @@ def load_study(url: Target, sweep_id: int | None = None, window: int = TOLERANT[
     if runs.empty:
         raise ReportError(f"none of the runs of sweep {chosen} {name!r} finished (statuses: {skipped}); "
                           "finish the sweep first")
-    runs["config"] = [_as_dict(c) for c in runs["config"]]
+    runs["config"] = [as_dict(c) for c in runs["config"]]
     flats = [flatten(c) for c in runs["config"]]
     runs["method"] = [_label(flat) for flat in flats]
     runs["trained"] = runs["method"] != "untrained"

@@ -83,7 +83,7 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def _as_dict(value: Any) -> dict[str, Any]:
+def as_dict(value: Any) -> dict[str, Any]:
     return json.loads(value) if isinstance(value, str) else dict(value)
 
 
@@ -94,10 +94,10 @@ def _choose_sweep(url: Database, sweep_id: int | None) -> tuple[int | None, str 
         if found.empty:
             raise ReportError(f"no sweep {sweep_id} in the database; {_listing(url, sweeps)}")
         row = found.iloc[0]
-        return int(row["id"]), str(row["name"]), _as_dict(row["spec"])
+        return int(row["id"]), str(row["name"]), as_dict(row["spec"])
     if len(sweeps) == 1:
         row = sweeps.iloc[0]
-        return int(row["id"]), str(row["name"]), _as_dict(row["spec"])
+        return int(row["id"]), str(row["name"]), as_dict(row["spec"])
     if sweeps.empty:
         return None, None, None
     raise ReportError(f"the database holds {len(sweeps)} sweeps; choose one with --sweep ID. {_listing(url, sweeps)}")
@@ -151,7 +151,7 @@ def load_selection(url: Target, sweep_id: int | None = None,
     runs = loaders.load_runs(url, sweep_id=chosen) if chosen is not None else loaders.load_runs(url)
     if runs.empty:
         raise ReportError("the database holds no runs" + (f" in sweep {chosen}" if chosen is not None else ""))
-    runs = runs.assign(config=[_as_dict(c) for c in runs["config"]])
+    runs = runs.assign(config=[as_dict(c) for c in runs["config"]])
     _check_where(runs, where)
     if where:
         runs = runs[[_matches(c, where) for c in runs["config"]]]
