@@ -7,8 +7,9 @@ from typing import Annotated
 import typer
 
 from truss_des.cli.common import DEFAULT_DB, console, parse_db, user_errors
+from truss_des.cli.usage import Group
 
-app = typer.Typer(help="Manage an experiment database's schema.", no_args_is_help=True)
+app = typer.Typer(help="Manage an experiment database's schema.", no_args_is_help=True, cls=Group)
 
 DbOption = Annotated[str, typer.Option(help="SQLite file or SQLAlchemy URL of the database.")]
 

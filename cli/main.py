@@ -11,9 +11,11 @@ from truss_des.cli import query as query_command
 from truss_des.cli import report as report_command
 from truss_des.cli import run as run_command
 from truss_des.cli import sweep as sweep_command
+from truss_des.cli.usage import Group
 
 app = typer.Typer(
     name="truss-des",
+    cls=Group,  # Click's usage errors as one `error:` line (truss_des/cli/usage.py)
     help="Space robots (HOSVs) that learn to build a truss without communication: run, sweep, store, query, audit.",
     no_args_is_help=True,
     add_completion=False,
@@ -21,16 +23,21 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    """``--version``: eager, so it answers before Click asks for a command (as ``--help`` does)."""
+    if value:
+        from truss_des import __version__
+
+        typer.echo(f"truss-des {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
 def _root(
-    version: bool = typer.Option(False, "--version", help="Print the package version and exit.", is_eager=True),
+    version: bool = typer.Option(False, "--version", help="Print the package version and exit.", is_eager=True,
+                                 callback=_print_version),
 ) -> None:
     """Space robots (HOSVs) that learn to build a truss without communication."""
-    if version:
-        from importlib.metadata import version as installed
-
-        typer.echo(f"truss-des {installed('truss-des')}")
-        raise typer.Exit()
 
 
 app.command("run")(run_command.run)

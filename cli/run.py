@@ -6,11 +6,12 @@ from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import typer
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from truss_des.cli.common import DEFAULT_DB, console, parse_db, user_errors
-from truss_des.config import Config, load_config
+from truss_des.config import Config, load_config, toml_spelling
 from truss_des.runner import RunResult, execute
 from truss_des.stopping import Stopper
 from truss_des.trace import DEFAULT_TRACE, check_trace
@@ -22,7 +23,8 @@ _DEFAULT_METHOD = Config.model_fields["learning"].default.method
 
 
 def field_reference(model: Any = Config, prefix: str = "") -> list[str]:
-    """One line per configuration field: dotted name, default and the allowed values."""
+    """One line per configuration field: dotted name, default and the allowed values. The default is
+    spelt as ``--set`` takes it (``true``, ``"e"``, ``none`` for unset), so it can be typed back."""
     lines = []
     for name, info in model.model_fields.items():
         annotation = info.annotation
@@ -30,7 +32,7 @@ def field_reference(model: Any = Config, prefix: str = "") -> list[str]:
             lines += field_reference(annotation, f"{prefix}{name}.")
             continue
         default = info.get_default(call_default_factory=True)
-        lines.append(f"{prefix}{name} = {default!r}: {info.description}")
+        lines.append(f"{prefix}{name} = {toml_spelling(default)}: {info.description}")
     return lines
 
 
@@ -39,8 +41,9 @@ EPILOG = (
     "  truss-des run --method e --hosv 7 --seed 3\n\n"
     "  truss-des run --config run.toml --set learning.G=0.25 --db results.db\n\n"
     "  truss-des run --method e --hosv 7 --trace outcomes   (no fired rules or deadlock snapshots stored)\n\n"
-    "Every configuration field (set with --set FIELD=VALUE or in the --config TOML file):\n\n"
-    + "\n\n".join("  " + line for line in field_reference())
+    "Every configuration field (set with --set FIELD=VALUE or in the --config TOML file; values in TOML "
+    "syntax, a bare word is a string, none unsets an optional field), with its default:\n\n"
+    + "\n\n".join("  " + escape(line) for line in field_reference())  # "[floor, 1]" is not rich markup
 )
 
 

@@ -50,7 +50,7 @@ def test_out_of_range_values_name_the_field_and_the_allowed_range(data, field):
     """A value outside its allowed range is rejected with the dotted field name in the message."""
     message = error_of(data)
     assert f"{field}:" in message
-    assert "Allowed" in message or "allowed" in message or "Input should be" in message
+    assert "Allowed" in message or "allowed" in message or "must be" in message
 
 
 def test_g_and_r_errors_state_the_allowed_range():

@@ -84,8 +84,10 @@ def test_the_paper_preset_is_five_methods_by_six_team_sizes_by_five_seeds_with_r
 
 
 def test_the_smoke_preset_is_tiny():
+    """At most 10 runs of at most 60 iterations on a 5-beam truss: seconds on one core."""
     runs = expand(load_preset_spec("smoke"))
-    assert len(runs) <= 10 and all(r.config.convergence.max_iterations <= 20 for r in runs)
+    assert len(runs) <= 10
+    assert all(r.config.convergence.max_iterations <= 60 and r.config.truss.triangles <= 2 for r in runs)
 
 
 def test_command_line_additions_win_over_the_file():

@@ -12,10 +12,14 @@ from typing import Any
 _LOADERS = ("load_sweeps", "load_runs", "load_iterations", "load_fired_rules", "load_deadlocks", "load_waits",
             "load_rules")
 
-__all__ = list(_LOADERS)
+__all__ = ["__version__", *_LOADERS]
 
 
 def __getattr__(name: str) -> Any:
+    if name == "__version__":  # the installed distribution's version, the one `truss-des --version` prints
+        from importlib.metadata import version
+
+        return version("truss-des")
     if name in _LOADERS:
         from truss_des.db import loaders
 

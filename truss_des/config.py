@@ -9,12 +9,14 @@ fingerprint, so a stored run can always be re-run exactly.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Any, Literal, Optional, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -302,13 +304,54 @@ def fingerprint(data: Any) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
 
+# pydantic's own words for a few error types, in the project's ("hosv: must be a whole number (got 2.5)")
+_PLAIN_MESSAGES = {
+    "int_from_float": "must be a whole number",
+    "int_parsing": "must be a whole number",
+    "int_type": "must be a whole number",
+    "float_parsing": "must be a number",
+    "float_type": "must be a number",
+    "dict_type": "must be a table, e.g. {0 = \"paper\"}",
+    "string_type": "must be a string",
+}
+
+
+def plain_message(error: dict[str, Any]) -> str:
+    """One pydantic error's message without pydantic's wording: "Value error, " dropped, "Input should
+    be" said as "must be"."""
+    kind, message = error["type"], error["msg"]
+    if kind in _PLAIN_MESSAGES:
+        return _PLAIN_MESSAGES[kind]
+    if kind == "value_error":
+        return message.removeprefix("Value error, ")
+    return message.replace("Input should be", "must be")
+
+
+def suggestion(location: Sequence[Any]) -> str:
+    """" — did you mean 'learning.method'?" for an unknown key at ``location`` (a path of keys from the
+    top of the configuration), or "" when no field of its section is close: the one spelling hint of
+    ``--set``, ``--config`` and ``--grid``."""
+    model: Any = Config
+    *section, unknown = [str(part) for part in location]
+    for part in section:
+        fields = getattr(model, "model_fields", None)
+        if not fields or part not in fields:
+            return ""
+        model = fields[part].annotation
+    known = sorted(getattr(model, "model_fields", {}))
+    near = difflib.get_close_matches(unknown, known, n=1)
+    return f" — did you mean {'.'.join([*section, *near])!r}?" if near else ""
+
+
 def _describe(error: dict[str, Any]) -> str:
     location = ".".join(str(part) for part in error["loc"])
-    message = error["msg"]
     if error["type"] == "extra_forbidden":
-        return f"{location}: unknown key"
+        return f"{location}: unknown key{suggestion(error['loc'])}"
+    message = plain_message(error)
     given = error.get("input")
-    shown = "" if isinstance(given, dict) else f" (got {given!r})"
+    if error["type"] == "value_error" and isinstance(given, dict):
+        return message  # a check across a section's fields: its message names them
+    shown = "" if isinstance(given, dict) or error["type"] == "value_error" else f" (got {given!r})"
     return f"{location}: {message}{shown}"
 
 
@@ -336,7 +379,7 @@ def build_config(data: dict[str, Any]) -> Config:
             if hint and error["type"] != "extra_forbidden":
                 line += f" — {hint}"
             elif error["type"] == "extra_forbidden":
-                line += f"; allowed keys here: {', '.join(_allowed_keys(tuple(error['loc'][:-1])))}"
+                line += f" (allowed keys here: {', '.join(_allowed_keys(tuple(error['loc'][:-1])))})"
             lines.append(line)
         raise ConfigError("invalid configuration:\n  " + "\n  ".join(lines)) from None
     for value in _floats(config.to_dict()):
@@ -410,15 +453,54 @@ def merge(base: dict[str, Any], path: list[str], value: Any) -> dict[str, Any]:
     return result
 
 
+UNSET = "none"  # how --set spells "no value" for an optional field (TOML has no null), e.g. learning.floor=none
+
+
+def toml_spelling(value: Any) -> str:
+    """``value`` as ``--set`` (and a TOML file) spells it: ``true``/``false``, numbers as Python writes
+    them, strings quoted, ``{}`` for an empty table, :data:`UNSET` for no value. ``run --help`` prints
+    every default this way, so each can be typed back."""
+    if value is None:
+        return UNSET
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {toml_spelling(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_spelling(v) for v in value) + "]"
+    raise TypeError(f"no TOML spelling for {value!r}")
+
+
+def optional_field(path: Sequence[str]) -> bool:
+    """Whether the field at ``path`` may be unset (its type admits None: ``--set FIELD=none`` unsets it)."""
+    model: Any = Config
+    info = None
+    for part in path:
+        fields = getattr(model, "model_fields", None)
+        if not fields or part not in fields:
+            return False
+        info = fields[part]
+        model = info.annotation
+    return info is not None and type(None) in get_args(info.annotation)
+
+
 def load_config(
     path: Path | None = None, overrides: dict[str, Any] | None = None, sets: list[str] | None = None
 ) -> Config:
-    """Build a configuration from an optional TOML file, then dotted overrides (flags win over the file)."""
+    """Build a configuration from an optional TOML file, then dotted overrides (flags win over the file).
+
+    In ``--set``, :data:`UNSET` (``none``) for an optional field means no value (its default)."""
     data: dict[str, Any] = read_toml(path) if path is not None else {}
     for dotted, value in (overrides or {}).items():
         if value is not None:
             data = merge(data, dotted.split("."), value)
     for text in sets or []:
         key, value = parse_override(text)
+        if isinstance(value, str) and value.lower() == UNSET and optional_field(key):
+            value = None
         data = merge(data, key, value)
     return build_config(data)

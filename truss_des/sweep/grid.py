@@ -42,7 +42,6 @@ unknown parameter (with the nearest known name), a value the configuration refus
 
 from __future__ import annotations
 
-import difflib
 import itertools
 import json
 import math
@@ -51,7 +50,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from truss_des.config import Config, ConfigError, build_config, merge, parse_override, read_toml
+from truss_des.config import Config, ConfigError, build_config, merge, parse_override, read_toml, suggestion
 from truss_des.sweep.keys import run_key
 from truss_des.sweep.seeds import check_replicates, check_root_seed, replicate_seed
 from truss_des.trace import DEFAULT_TRACE, check_trace
@@ -130,8 +129,7 @@ def check_parameter(dotted: str) -> None:
         if part not in fields:
             where = ".".join(parts[:depth]) or "the configuration"
             known = sorted(fields)
-            near = difflib.get_close_matches(part, known, n=1)
-            hint = f" — did you mean {'.'.join(parts[:depth] + near)!r}?" if near else ""
+            hint = suggestion(parts[:depth + 1])
             raise ConfigError(f"grid: unknown parameter {dotted!r}{hint} (fields of {where}: {', '.join(known)})")
         model = fields[part].annotation
     if _section(model):
