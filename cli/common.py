@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import contextlib
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 
+from truss_des.cli.output import OutputConsole
 from truss_des.errors import EXIT_DATABASE, EXIT_INTERRUPTED, EXIT_USAGE, ConfigError, StoreError
 
 if TYPE_CHECKING:  # pragma: no cover - the CLI starts without SQLAlchemy; parse_db imports it when needed
     from truss_des.db.database import Database
 
-console = Console()
-err_console = Console(stderr=True)
+console = OutputConsole()  # not wrapped at 80 columns when not a terminal (truss_des/cli/output.py)
+err_console = OutputConsole(stderr=True)
 
 DEFAULT_DB = "truss-des.db"
 
@@ -37,8 +37,10 @@ def fail(message: str, code: int) -> typer.Exit:
 
 
 @contextlib.contextmanager
-def user_errors() -> Iterator[None]:
-    """Map the library's user-facing errors to exit codes (2 usage/config, 3 database, 130 interrupted)."""
+def user_errors(interrupted: Callable[[], str] | None = None) -> Iterator[None]:
+    """Map the library's user-facing errors to exit codes (2 usage/config, 3 database, 130 interrupted).
+
+    ``interrupted`` says, after Ctrl-C or SIGTERM, what was stored and how to go on (the command knows)."""
     try:
         yield
     except ConfigError as exc:
@@ -46,6 +48,10 @@ def user_errors() -> Iterator[None]:
     except StoreError as exc:
         raise fail(str(exc), EXIT_DATABASE) from None
     except KeyboardInterrupt:
-        err_console.print("interrupted", style="yellow")
+        message = "interrupted"
+        if interrupted is not None:
+            with contextlib.suppress(Exception):  # best effort: nothing may mask the interruption
+                message = f"interrupted: {interrupted()}"
+        err_console.print(escape(message), style="yellow", highlight=False, soft_wrap=True)
         sys.stderr.flush()
         raise typer.Exit(EXIT_INTERRUPTED) from None

@@ -16,12 +16,13 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, 
 from rich.table import Table
 
 from truss_des.cli.common import DEFAULT_DB, console, err_console, parse_db, user_errors
+from truss_des.cli.output import Format, print_json
 from truss_des.config import ConfigError
 from truss_des.errors import EXIT_RUNTIME
 from truss_des.stopping import Stopper
 from truss_des.sweep import grid as grids
-from truss_des.sweep.executors import EXECUTORS, check_workers
-from truss_des.sweep.sweep import Plan, SweepReport, collect, preview, run_sweep, summary_rows
+from truss_des.sweep.executors import EXECUTORS, check_executor
+from truss_des.sweep.sweep import Plan, SweepReport, collect, preview, run_sweep, summary_points, summary_rows
 
 EPILOG = (
     "Examples:\n\n"
@@ -78,20 +79,23 @@ def sweep(
     scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address for --executor dask, e.g. tcp://host:8786.")] = None,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="List the runs it would compute and those already stored; change nothing.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the final report.")] = False,
+    format_: Annotated[Format, typer.Option("--format", "-f", help="How to print the plan (--dry-run) or the final report: table, or json for scripts (docs/sweep.md, 'Output for scripts').")] = Format.table,
 ) -> None:
     """Run a grid of learning runs (methods x team sizes x seeds x any field), resumably and in parallel."""
-    with user_errors(), Stopper():  # SIGINT/SIGTERM: exit 130, runs in progress stored 'interrupted'
+    as_json = format_ == Format.json
+    with user_errors(lambda: _interrupted(db)), Stopper():  # SIGINT/SIGTERM: exit 130, runs in progress stored 'interrupted'
         spec = build_cli_spec(config, preset, methods, hosv, grid, set_, seeds, root_seed, name, trace)
-        if workers is not None:
-            check_workers(workers)
-            if executor != "process" and not quiet:
-                err_console.print(f"note: --workers applies to --executor process; {executor} ignores it")
+        check_executor(executor, workers, scheduler)  # before anything is opened, --dry-run too
+        if workers is not None and executor != "process" and not quiet:
+            err_console.print(f"note: --workers applies to --executor process; {executor} ignores it")
         database = parse_db(db)
         if dry_run:
-            _print_plan(preview(spec, database))
+            the_plan = preview(spec, database)
+            print_json(plan_data(the_plan)) if as_json else _print_plan(the_plan)
             return
-        report = _execute(spec, database, executor, workers, scheduler, quiet)
-        _print_report(report, collect(database, report.plan))
+        report = _execute(spec, database, executor, workers, scheduler, quiet or as_json)
+        rows = collect(database, report.plan)
+        print_json(report_data(report, rows, database)) if as_json else _print_report(report, rows)
     if report.failed:
         for outcome in report.failed[:3]:
             err_console.print(f"[bold red]run {outcome.key} failed:[/]\n{outcome.error}", highlight=False)
@@ -144,6 +148,38 @@ def _print_plan(plan: Plan) -> None:
     console.print(table)
 
 
+SUMMARY_CAPTION = ("runs: stored complete / planned; converged: of the complete ones. Iterations to converge and "
+                   "learned steps: means over the converged runs only (— where none converged). Fewest steps: "
+                   "mean over the complete runs of each run's fewest steps in a completed iteration (— where no "
+                   "iteration completed).")
+
+
+def _interrupted(db: str) -> str:
+    return (f"finished runs are stored complete in {db}, runs in progress are stored 'interrupted' with the "
+            "iterations they had finished; run the same command again to resume (complete runs are reused, "
+            "the others computed again)")
+
+
+def plan_data(plan: Plan) -> dict[str, Any]:
+    """``sweep --dry-run --format json``: the sweep and every run it would compute or reuse."""
+    return {"name": plan.spec.name, "fields": list(plan.spec.fields), "runs": len(plan.runs),
+            "stored": len(plan.reused), "to_compute": len(plan.todo), "trace": plan.spec.trace,
+            "planned": [{"index": run.index, "run_key": run.key, "values": dict(zip(plan.spec.fields,
+                                                                                       run.values(plan.spec.fields))),
+                         "replicate": run.replicate, "seed": run.config.seed,
+                         "status": "stored" if run.key in plan.stored else "to compute"} for run in plan.runs]}
+
+
+def report_data(report: SweepReport, rows: dict[str, dict[str, Any]], db) -> dict[str, Any]:
+    """``sweep --format json``: what was computed, reused and failed, and the results per grid point."""
+    plan = report.plan
+    return {"name": plan.spec.name, "sweep_id": report.sweep_id, "db": str(db), "fields": list(plan.spec.fields),
+            "runs": len(plan.runs), "computed": len(report.computed), "reused": len(plan.reused),
+            "failed": [{"run_key": o.key, "status": o.status, "error": o.error} for o in report.failed],
+            "wall_time": round(report.wall_time, 3), "executor": report.executor, "workers": report.workers,
+            "points": summary_points(plan, rows)}
+
+
 def _print_report(report: SweepReport, rows: dict[str, dict[str, Any]]) -> None:
     plan = report.plan
     console.print(
@@ -151,8 +187,8 @@ def _print_report(report: SweepReport, rows: dict[str, dict[str, Any]]) -> None:
         f"in {report.wall_time:.1f} s ({report.executor}"
         + (f", {report.workers} worker{'s' if report.workers != 1 else ''})" if report.workers else ")"),
         highlight=False)
-    table = Table(title="results: runs complete, converged, and means over converged replicates",
-                  title_justify="left")
+    table = Table(title="results per grid point", title_justify="left", caption=SUMMARY_CAPTION,
+                  caption_justify="left")
     for dotted in plan.spec.fields:
         table.add_column(dotted.rsplit(".", 1)[-1], justify="right")  # 'method', not 'learning.method'
     for column in ("runs", "converged", "iterations to converge", "learned steps", "fewest steps"):

@@ -60,10 +60,16 @@ class Report:
     files: list[Path]
 
 
-def prepare_output(out: Path) -> Path:
-    """Create ``out`` (and parents) if needed; refuse a file or a directory we cannot write into."""
+def check_output(out: Path) -> Path:
+    """Refuse an ``out`` that is a file, creating nothing: checked before the database is read."""
     if out.exists() and not out.is_dir():
         raise ReportError(f"--out {out} is a file, not a directory")
+    return out
+
+
+def prepare_output(out: Path) -> Path:
+    """Create ``out`` (and parents) if needed; refuse a file or a directory we cannot write into."""
+    check_output(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -146,11 +152,12 @@ def write_report(url: Target, out: str | Path, *, sweep_id: int | None = None,
                  where: Mapping[str, Any] | None = None, window: int | None = None,
                  tolerance: float | None = None, curve_window: int = 25) -> Report:
     """Compute the summary and claims of one selection and write every file of :data:`FILES` to ``out``."""
-    out = prepare_output(Path(out))
-    selection = select(url, sweep_id, where, window, tolerance)
+    out = check_output(Path(out))
+    selection = select(url, sweep_id, where, window, tolerance)  # a missing database: nothing created
     table = summarize(selection)
     results = claim_checks.evaluate(table)
     context = context_text(selection)
+    prepare_output(out)
     files: list[Path] = []
     title = figure_title(selection)
     try:

@@ -16,6 +16,7 @@ import contextlib
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -30,6 +31,26 @@ EXECUTORS = ("local", "process", "dask")
 
 class WorkerLost(RuntimeError):
     """The process computing a run disappeared before returning it; the run may be redone."""
+
+
+class WorkersCannotStart(ConfigError):
+    """The sweep's worker processes die as they start, before any run: nothing is computed or stored."""
+
+
+def _started() -> bool:
+    """The probe a fresh pool runs first: it returns only once a worker has started and imported us."""
+    return True
+
+
+def _cannot_start(error: BaseException) -> WorkersCannotStart:
+    main = sys.modules.get("__main__")
+    script = getattr(main, "__file__", None)
+    advice = (f"each worker starts a fresh Python that imports the script {os.path.basename(script)} again "
+              "('spawn'), so a script calling run_sweep must do it under `if __name__ == \"__main__\":` "
+              "(https://docs.python.org/3/library/multiprocessing.html#the-spawn-and-forkserver-start-methods)"
+              if script else "see the workers' messages on stderr")
+    return WorkersCannotStart(f"the sweep's worker processes died while starting ({error}); {advice}; "
+                              "nothing was computed or stored. executor='local' runs in this process")
 
 
 def check_workers(workers: object) -> int:
@@ -82,6 +103,11 @@ class ProcessExecutor:
     def __enter__(self) -> ProcessExecutor:
         context = multiprocessing.get_context("spawn")
         self._pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=init_worker)
+        try:  # a worker that cannot start breaks the pool: say why now, not with every run 'failed'
+            self._pool.submit(_started).result()
+        except BrokenProcessPool as exc:
+            self.__exit__()
+            raise _cannot_start(exc) from None
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -144,7 +170,7 @@ class DaskExecutor:
 
     def __init__(self, scheduler: str) -> None:
         if not scheduler:
-            raise ConfigError("--executor dask needs --scheduler tcp://HOST:PORT (a running dask scheduler)")
+            raise ConfigError(DASK_NEEDS_SCHEDULER)
         self.scheduler = scheduler
         self._client = None
         self.workers = 0
@@ -190,12 +216,23 @@ class DaskExecutor:
             self._client = None
 
 
-def make_executor(name: str, workers: int | None = None, scheduler: str | None = None):
-    """The executor called ``name`` (``local``, ``process`` or ``dask``), validated."""
+def check_executor(name: str, workers: int | None = None, scheduler: str | None = None) -> None:
+    """Refuse an unknown executor, a bad worker count or Dask without a scheduler address, connecting
+    to nothing: ``sweep --dry-run`` checks the options a real sweep would refuse, before anything else."""
     if name not in EXECUTORS:
         raise ConfigError(f"--executor: unknown executor {name!r}; choose one of {', '.join(EXECUTORS)}")
     if workers is not None:
         check_workers(workers)
+    if name == "dask" and not scheduler:
+        raise ConfigError(DASK_NEEDS_SCHEDULER)
+
+
+DASK_NEEDS_SCHEDULER = "--executor dask needs --scheduler tcp://HOST:PORT (a running dask scheduler)"
+
+
+def make_executor(name: str, workers: int | None = None, scheduler: str | None = None):
+    """The executor called ``name`` (``local``, ``process`` or ``dask``), validated."""
+    check_executor(name, workers, scheduler)
     if name == "local":
         return LocalExecutor()
     if name == "process":

@@ -308,25 +308,44 @@ def collect(db: Target, the_plan: Plan) -> dict[str, dict[str, Any]]:
     return rows
 
 
-def _mean(values: list[float]) -> str:
-    return f"{sum(values) / len(values):.1f}" if values else "—"
+def _mean(values: list[float]) -> float | None:
+    return sum(values) / len(values) if values else None
 
 
-def summary_rows(the_plan: Plan, rows: dict[str, dict[str, Any]]) -> list[tuple[Any, ...]]:
-    """One row per grid point: its values, runs stored complete, converged, and the paper's two measures.
+def _shown(value: float | None) -> str:
+    return "—" if value is None else f"{value:.1f}"
 
-    Means of iterations to converge and of learned steps are over the converged runs only (the paper
-    marks a case that does not converge instead of averaging it in).
+
+def summary_points(the_plan: Plan, rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """One dict per grid point: its field values (``values``), its runs, those stored complete, those
+    converged, and the paper's two measures.
+
+    ``iterations_to_converge`` and ``learned_steps`` are means over the converged runs only (the paper
+    marks a case that does not converge instead of averaging it in), None when none converged;
+    ``fewest_steps`` is the mean over the complete runs of each run's fewest steps of any completed
+    iteration, None when no iteration of them completed.
     """
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for run in the_plan.runs:
         groups.setdefault(run.values(the_plan.spec.fields), []).append(rows.get(run.key, {}))
-    table = []
+    points = []
     for point, members in groups.items():
         complete = [m for m in members if m.get("status") == "complete"]
         converged = [m for m in complete if m.get("converged")]
-        table.append((*point, f"{len(complete)}/{len(members)}", f"{len(converged)}/{len(complete)}",
-                      _mean([m["convergence_iteration"] for m in converged]),
-                      _mean([m["learned_steps"] for m in converged]),
-                      _mean([m["best_steps"] for m in complete if m.get("best_steps") is not None])))
-    return table
+        points.append({
+            "values": dict(zip(the_plan.spec.fields, point)), "runs": len(members), "complete": len(complete),
+            "converged": len(converged),
+            "iterations_to_converge": _mean([m["convergence_iteration"] for m in converged]),
+            "learned_steps": _mean([m["learned_steps"] for m in converged]),
+            "fewest_steps": _mean([m["best_steps"] for m in complete if m.get("best_steps") is not None]),
+        })
+    return points
+
+
+def summary_rows(the_plan: Plan, rows: dict[str, dict[str, Any]]) -> list[tuple[Any, ...]]:
+    """:func:`summary_points` as table rows: the values, "complete/runs", "converged/complete", and the
+    three means with one decimal ("—" where there is nothing to average)."""
+    return [(*point["values"].values(), f"{point['complete']}/{point['runs']}",
+             f"{point['converged']}/{point['complete']}", _shown(point["iterations_to_converge"]),
+             _shown(point["learned_steps"]), _shown(point["fewest_steps"]))
+            for point in summary_points(the_plan, rows)]
