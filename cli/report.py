@@ -12,7 +12,10 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from truss_des.cli.common import DEFAULT_DB, console, fail, parse_db, user_errors
+from rich.markup import escape
+
+from truss_des.cli.common import DEFAULT_DB, console, err_console, fail, parse_db, user_errors
+from truss_des.cli.output import Format, print_json
 from truss_des.config import parse_override
 from truss_des.errors import EXIT_USAGE
 
@@ -47,14 +50,16 @@ def report(
     tolerance: Annotated[Optional[float], typer.Option(help="Re-decide convergence post hoc: relative spread of steps allowed. [default: as stored]")] = None,
     curve_window: Annotated[int, typer.Option(help="Moving-average window of the learning curves, in iterations.")] = 25,
     study: Annotated[Optional[str], typer.Option(help="Write a study instead of Fig. 9: 'reproduction' (the factorial over readings; --window/--tolerance then set its tolerant criterion, default 10 and 0.2).")] = None,
+    format_: Annotated[Format, typer.Option("--format", "-f", help="How to print the summary: table, or json for scripts (files written, each claim's verdict).")] = Format.table,
 ) -> None:
     """Write the paper's Fig. 9, learning curves, per-method summary and the claims verdicts for a stored sweep."""
     from truss_des.report import ReportError, write_report
+    from truss_des.report.claims import NOT_TESTED
 
     if curve_window < 1:
         raise fail(f"--curve-window must be at least 1 (got {curve_window})", EXIT_USAGE)
     if study is not None:
-        _study(db, out, study, sweep, where, window, tolerance)
+        _study(db, out, study, sweep, where, window, tolerance, format_ == Format.json)
         return
     with user_errors():
         try:
@@ -62,17 +67,33 @@ def report(
                                   tolerance=tolerance, curve_window=curve_window)
         except ReportError as exc:
             raise fail(str(exc), EXIT_USAGE) from None
+    if format_ == Format.json:
+        print_json(report_data(result, out))
+        return
     console.print(f"{len(result.selection.runs)} runs → {out}: " + ", ".join(p.name for p in result.files),
                   highlight=False)
     for claim in result.claims:
-        console.print(f"  claim {claim.number}: [bold]{claim.verdict}[/] — {claim.claim}", highlight=False)
+        why = f": {escape(claim.reason.removeprefix('not tested: '))}" if claim.verdict == NOT_TESTED else ""
+        console.print(f"  claim {claim.number}: [bold]{claim.verdict}[/] — {escape(claim.claim)}{why}", highlight=False)
+
+
+def report_data(result, out: Path) -> dict[str, Any]:
+    """``report --format json``: where the files went and each claim's verdict, with its cells."""
+    from truss_des.report.claims import missing_methods
+
+    return {"out": str(out), "runs": len(result.selection.runs), "sweep_id": result.selection.sweep_id,
+            "files": [p.name for p in result.files],
+            "claims": [{"claim": c.number, "text": c.claim, "source": c.source, "verdict": c.verdict,
+                        "holding": c.holding, "cells": len(c.cells), "reason": c.reason, "note": c.note,
+                        "missing_methods": missing_methods(c.number, result.summary)}
+                       for c in result.claims]}
 
 
 report.__doc__ += "\n\n" + EPILOG
 
 
 def _study(db: str, out: Path, study: str, sweep: int | None, where: list[str] | None, window: int | None,
-           tolerance: float | None) -> None:
+           tolerance: float | None, as_json: bool = False) -> None:
     from truss_des.report import ReportError
     from truss_des.report.study import write_study
 
@@ -81,10 +102,17 @@ def _study(db: str, out: Path, study: str, sweep: int | None, where: list[str] |
     with user_errors():
         try:
             result = write_study(db, out, study=study, sweep_id=sweep, window=window, tolerance=tolerance,
-                                 progress=lambda text: console.print(text, highlight=False))
+                                 progress=lambda text: (err_console if as_json else console).print(text, highlight=False))
         except ReportError as exc:
             raise fail(str(exc), EXIT_USAGE) from None
     data, claims = result.data, result.claims
+    if as_json:
+        print_json({"out": str(out), "runs": len(data.runs), "configurations": len(claims),
+                    "readings": list(data.readings), "files": [p.name for p in result.files],
+                    "claims": {criterion: {str(n): {verdict: int((claims[f"claim{n}_{criterion}"] == verdict).sum())
+                                                    for verdict in claims[f"claim{n}_{criterion}"].unique()}
+                                           for n in range(1, 5)} for criterion in ("strict", "tolerant")}})
+        return
     console.print(f"{len(data.runs)} runs, {len(claims)} configurations of {len(data.readings)} readings → {out}: "
                   + ", ".join(p.name for p in result.files), highlight=False)
     for criterion in ("strict", "tolerant"):

@@ -8,6 +8,10 @@ and the verdict counts the cells where it holds:
   HOSVs but not for 7 to 10);
 * ``not reproduced`` — it holds in no cell (or there is nothing to check it on).
 
+A claim is ``not tested`` when a method it is about has no run in the selection (claim 1 needs (a) and
+(b), claims 2 and 3 need (c), (d) and (e), claim 4 all five): its reason names what is missing, and its
+cells are still listed. (The reproduction study applies the same rule per configuration.)
+
 A cell whose data cannot decide the claim (a method missing from the sweep, or a mean cost that is
 unknown because some runs never converged) counts as *not holding*: a claim is reproduced only
 where the measurements show it. The cells, each with its numbers and why it holds or not, are part
@@ -30,12 +34,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import pandas as pd
 
+from truss_des.vocabulary import METHODS
+
 VERDICTS = ("reproduced", "partly", "not reproduced")
 REPRODUCED, PARTLY, NOT_REPRODUCED = VERDICTS
+NOT_TESTED = "not tested"  # a method the claim is about was never run
+# the methods each claim is about: without a run of every one of them it is not tested
+CLAIM_METHODS = {1: ("a", "b"), 2: ("c", "d", "e"), 3: ("c", "d", "e"), 4: METHODS}
 
 
 @dataclass(frozen=True)
@@ -223,9 +232,34 @@ CHECKS: tuple[Callable[[pd.DataFrame], ClaimResult], ...] = (
     claim_no_escape, claim_complete, claim_half_iterations, claim_e_best)
 
 
+def missing_methods(number: int, table: pd.DataFrame) -> list[str]:
+    """The methods claim ``number`` is about that have no run in the summary ``table``."""
+    present = set(table.loc[table["runs"] > 0, "method"]) if not table.empty else set()
+    return [m for m in CLAIM_METHODS[number] if m not in present]
+
+
+def _names(methods: Sequence[str]) -> str:
+    named = [f"({m})" for m in methods]
+    return named[0] if len(named) == 1 else ", ".join(named[:-1]) + f" or {named[-1]}"
+
+
+def not_tested(result: ClaimResult, missing: Sequence[str]) -> ClaimResult:
+    """``result`` marked not tested, its reason naming the methods that were never run."""
+    about = ", ".join(f"({m})" for m in CLAIM_METHODS[result.number])
+    reason = (f"not tested: the runs include no run of {_names(missing)} (the claim is about {about}); "
+              f"sweep {'it' if len(missing) == 1 else 'them'} too to test it")
+    return replace(result, verdict=NOT_TESTED, reason=reason, note="")
+
+
 def evaluate(table: pd.DataFrame) -> list[ClaimResult]:
-    """All four claims, in order, from a summary table (:func:`truss_des.report.summary.summarize`)."""
-    return [check(table) for check in CHECKS]
+    """All four claims, in order, from a summary table (:func:`truss_des.report.summary.summarize`); a
+    claim whose methods are not all in the table is :data:`NOT_TESTED`."""
+    results = []
+    for check in CHECKS:
+        result = check(table)
+        missing = missing_methods(result.number, table)
+        results.append(not_tested(result, missing) if missing else result)
+    return results
 
 
 def claims_frame(results: Sequence[ClaimResult]) -> pd.DataFrame:
@@ -247,7 +281,9 @@ def claims_markdown(results: Sequence[ClaimResult], context: str = "") -> str:
               "least one cell but not all; **not reproduced** — in none. A cell is one team size (claims 3, 4) or "
               "one method at one team size (claims 1, 2); a cell whose numbers cannot decide the claim (missing "
               "method, or a mean cost unknown because some runs did not converge) counts as not holding. "
-              "Exact rules: `truss_des/report/claims.py`.", ""]
+              "Exact rules: `truss_des/report/claims.py`."
+              + (" **not tested** — a method the claim is about was never run (the reason names it)."
+                 if any(r.verdict == NOT_TESTED for r in results) else ""), ""]
     for r in results:
         lines += [f"## {r.number}. {r.claim}", "", f"Paper: {r.source}. Verdict: **{r.verdict}** — {r.reason}.", ""]
         if r.note:

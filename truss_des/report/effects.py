@@ -29,9 +29,8 @@ from typing import Any
 
 import pandas as pd
 
-from truss_des.report.claims import NOT_REPRODUCED, PARTLY, REPRODUCED
+from truss_des.report.claims import NOT_REPRODUCED, NOT_TESTED, PARTLY, REPRODUCED
 
-NOT_TESTED = "not tested"
 RANK = {NOT_REPRODUCED: 0, PARTLY: 1, REPRODUCED: 2}
 MAIN_COLUMNS = ("reading", "values", "outcome", "pairs", "flips", "up", "down")
 PAIR_COLUMNS = ("reading", "other", "outcome", "squares", "interacting", "joint_only", "joint_at")

@@ -102,7 +102,7 @@ ALTERNATIVES: tuple[Alternative, ...] = (
 SHORT_CLAIMS = ("1. (a), (b) never\nescape deadlock", "2. (c), (d), (e)\ncomplete the truss",
                 "3. (d), (e) < half the\niterations of (c)", "4. (e) fewest steps\nand iterations")
 VERDICT_COLORS = {claim_checks.REPRODUCED: "#4daf4a", claim_checks.PARTLY: "#fdd04a",
-                  claim_checks.NOT_REPRODUCED: "#e8705f"}
+                  claim_checks.NOT_REPRODUCED: "#e8705f", claim_checks.NOT_TESTED: "#d9d9d9"}
 
 
 def restrict(selection: Selection, hosv: Sequence[int] = SUBSET_HOSV,

@@ -58,7 +58,7 @@ UNTRAINED, DEFAULT_LEARNER = "none", "profit-sharing"
 NOT_READINGS = ("seed", "hosv", "learning.method")
 CRITERIA = ("strict", "tolerant")
 TOLERANT = (10, 0.2)  # the tolerant criterion of results/sensitivity: 10 completed iterations within 20 %
-CLAIM_METHODS = {1: ("a", "b"), 2: ("c", "d", "e"), 3: ("c", "d", "e"), 4: METHODS}
+CLAIM_METHODS = claim_checks.CLAIM_METHODS  # without a run of each of a claim's methods it is not tested
 SHORT_CLAIMS = {1: "(a), (b) never escape", 2: "(c)–(e) complete", 3: "(d), (e) < ½ iter. of (c)",
                 4: "(e) fewest steps & iter."}
 COLORS = {claim_checks.REPRODUCED: "#4daf4a", claim_checks.PARTLY: "#fdd04a",
