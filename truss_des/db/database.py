@@ -57,7 +57,8 @@ class Database:
     @classmethod
     def of(cls, target: Target) -> Database:
         """``target`` as a Database: a bare path is a SQLite file, anything with ``://`` an SQLAlchemy URL
-        (``postgresql://`` uses psycopg 3, the driver we ship and test). A Database is returned as it is."""
+        (``postgresql://`` uses psycopg 3, the driver we ship and test; ``postgres://`` is read as
+        ``postgresql://``). A Database is returned as it is."""
         if isinstance(target, Database):
             return target
         if isinstance(target, URL):
@@ -74,6 +75,9 @@ class Database:
             except ArgumentError:
                 raise StoreError(f"not a database URL or file path: {redact(text)}") from None
             label = redact(text)
+        backend, plus, driver = url.drivername.partition("+")
+        if backend == "postgres":  # Heroku's and libpq's spelling, which SQLAlchemy 1.4+ no longer accepts
+            url = url.set(drivername=f"postgresql{plus}{driver}")
         if url.drivername == "postgresql":
             url = url.set(drivername="postgresql+psycopg")
         shown = url.render_as_string(hide_password=True)

@@ -14,6 +14,7 @@ impossible to change the database, whatever the text says. Defence in depth:
 
 from __future__ import annotations
 
+import difflib
 import re
 import sqlite3
 import time
@@ -27,6 +28,14 @@ from truss_des.db.engine import DATABASE_ERRORS, MAX_VALUE_BYTES, translate
 from truss_des.errors import StoreError
 
 ALLOWED_FIRST_WORDS = ("select", "with", "values", "explain", "pragma")
+# the first words of the statements SQLite and PostgreSQL know: one of these that is not allowed is a
+# refusal (the connection is read-only); any other first word is a syntax error, said as one
+SQL_STATEMENT_WORDS = frozenset("""
+    alter analyze attach begin call checkpoint close cluster comment commit copy create deallocate declare delete
+    detach discard do drop end execute fetch grant import insert listen load lock merge move notify prepare
+    reassign refresh reindex release replace reset revoke rollback savepoint security set show start table
+    truncate unlisten update vacuum
+""".split())
 DEFAULT_TIMEOUT = 30.0
 DEFAULT_MAX_ROWS = 100_000
 
@@ -76,6 +85,11 @@ def check_statement(sql: str) -> str:
             first = match.group().lower()
     if first is None:
         raise QueryError("empty query: give one SELECT statement")
+    if first not in ALLOWED_FIRST_WORDS and first not in SQL_STATEMENT_WORDS:
+        near = difflib.get_close_matches(first, ALLOWED_FIRST_WORDS, n=1)
+        hint = f"; did you mean {near[0].upper()}?" if near else ""
+        raise QueryError(f"syntax error: {first.upper()!s} is not an SQL statement{hint} (a query starts with "
+                         "SELECT, WITH, VALUES, EXPLAIN or PRAGMA)")
     if first not in ALLOWED_FIRST_WORDS:
         raise QueryError(f"refused: {first.upper()} statements are not allowed; the query connection is read-only "
                          "(allowed: SELECT, WITH, VALUES, EXPLAIN, PRAGMA reads)")

@@ -14,6 +14,8 @@ paper's "could not get out of their deadlock situations").
 
 from __future__ import annotations
 
+import textwrap
+
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -150,7 +152,8 @@ def learning_curves(data: pd.DataFrame, window: int = 25) -> Figure:
 
 def _learning_curves(data: pd.DataFrame, window: int) -> Figure:
     sizes = sorted(int(h) for h in data["hosv"].unique()) or [0]
-    fig = Figure(figsize=(2.6 * len(sizes) + 0.6, 5.4), layout="constrained")
+    width = max(2.6 * len(sizes) + 0.6, 4.8)  # one team size still leaves room for the labels and the title
+    fig = Figure(figsize=(width, 5.4), layout="constrained")
     axes = fig.subplots(2, len(sizes), sharex=True, sharey="row", squeeze=False)
     methods = [m for m in METHODS if m in set(data["method"])]
     for k, hosv in enumerate(sizes):
@@ -168,8 +171,10 @@ def _learning_curves(data: pd.DataFrame, window: int) -> Figure:
     axes[1][0].set_ylabel(f"deadlock rate\n(moving average of {window})")
     handles = [Line2D([], [], color=COLORS[m], label=f"({m})") for m in methods]
     fig.legend(handles=handles, loc="outside lower center", ncol=len(methods) or 1, frameon=False)
-    fig.suptitle("Learning curves: mean over the runs still learning at each iteration "
-                 "(drawn while at least half of them are)")
+    title = ("Learning curves: mean over the runs still learning at each iteration "
+             "(drawn while at least half of them are)")
+    # wrapped to the figure's width (about 9 characters of the title's size per inch), never cut off
+    fig.suptitle("\n".join(textwrap.wrap(title, width=int(9 * width))))
     return fig
 
 
