@@ -10,6 +10,7 @@ from truss_des.cli import db as db_command
 from truss_des.cli import query as query_command
 from truss_des.cli import report as report_command
 from truss_des.cli import run as run_command
+from truss_des.cli import runs as runs_command
 from truss_des.cli import sweep as sweep_command
 from truss_des.cli.usage import Group
 
@@ -46,6 +47,7 @@ app.add_typer(db_command.app, name="db")
 app.command("sweep")(sweep_command.sweep)
 app.command("audit")(audit_command.audit)
 app.command("report")(report_command.report)
+app.command("runs")(runs_command.runs)
 
 
 def main() -> None:  # pragma: no cover - console entry

@@ -10,7 +10,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from truss_des.cli.common import DEFAULT_DB, console, parse_db, user_errors
+from truss_des.cli.common import DEFAULT_DB, console, err_console, parse_db, user_errors
+from truss_des.cli.output import Format, print_json
 from truss_des.config import Config, load_config, toml_spelling
 from truss_des.runner import RunResult, execute
 from truss_des.stopping import Stopper
@@ -73,33 +74,104 @@ def run(
     hosv: Annotated[Optional[int], typer.Option(help="Number of HOSVs, 1..100 (paper: 5 to 10). [default: 5]")] = None,
     seed: Annotated[Optional[int], typer.Option(help="Random seed, 0..2^63-1. [default: 0]")] = None,
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="TOML file with any configuration fields.")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option("--set", "-s", help="Override one field, e.g. learning.G=0.25 (repeatable).")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option("--set", "-s", help="Override one field, e.g. learning.G=0.25 (repeatable; learning.floor=none unsets an optional field).")] = None,
     db: Annotated[str, typer.Option(help="SQLite file or SQLAlchemy URL to store the run in.")] = DEFAULT_DB,
     store: Annotated[bool, typer.Option("--store/--no-store", help="Store the run in --db (as much of it as --trace says).")] = True,
     trace: Annotated[str, typer.Option(help=f"How much of the run to store: {' | '.join(TRACE_LEVELS)} — full = everything; "
                                             "iterations = all but the fired rules; outcomes = the run, its rule "
                                             "strengths and its iteration rows (docs/schema.md).")] = DEFAULT_TRACE,
+    again: Annotated[bool, typer.Option("--again", help="Compute and store the run even if --db already holds it complete (same configuration and seed): a second row with the same fingerprint.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the summary.")] = False,
+    format_: Annotated[Format, typer.Option("--format", "-f", help="How to print the summary: table, or json for scripts.")] = Format.table,
 ) -> None:
-    """Run one learning run: iterate from the JEM until the steps converge or the budget runs out."""
-    with user_errors(), Stopper() as stops:  # SIGINT/SIGTERM: exit 130, the run marked 'interrupted'
+    """Run one learning run: iterate from the JEM until the steps converge or the budget runs out.
+
+    A run is a function of its configuration and seed: when --db already holds this one complete, it is
+    shown from there and not computed again (as a sweep reuses runs); --again stores a new one anyway."""
+    as_json = format_ == Format.json
+    progress = _Progress()
+    with user_errors(lambda: progress.interrupted(db if store else None)), Stopper() as stops:  # exit 130
         level = check_trace(trace)
         cfg = load_config(config, {"learning.method": method, "hosv": hosv, "seed": seed}, set_)
+        reused = None
         if store:
-            from truss_des.db.store import open_store
+            database = parse_db(db)
+            if not again:
+                from truss_des.db.runs import find_complete
 
-            # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
-            with open_store(parse_db(db), background=True, trace=level) as sink:
-                result = _learn(cfg, sink, quiet, stops)
+                reused = find_complete(database, cfg.fingerprint(), level)
+            if reused is not None:
+                result = _stored(reused)
+                err_console.print(
+                    f"run {reused['id']} in {db} is this run already (same configuration and seed, fingerprint "
+                    f"{reused['config_fingerprint']}), stored complete: shown from there, not computed again; "
+                    "--again computes and stores it anew", highlight=False, soft_wrap=True)
+            else:
+                from truss_des.db.store import open_store
+
+                # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
+                with open_store(database, background=True, trace=level) as sink:
+                    result = _learn(cfg, progress.watching(sink), quiet or as_json, stops, progress)
         else:
-            result = _learn(cfg, None, quiet, stops)
-    console.print(_summary_table(result))
+            result = _learn(cfg, None, quiet or as_json, stops, progress)
+    if as_json:
+        print_json(run_data(cfg, result, reused is not None, str(db) if store else None))
+    else:
+        console.print(_summary_table(result))
+
+
+def run_data(cfg: Config, result: RunResult, reused: bool, db: str | None) -> dict[str, Any]:
+    """``run --format json``: the run's identity, where it is stored, and its summary."""
+    summary = result.summary
+    return {"run_id": result.run_id, "db": db, "reused": reused, "method": cfg.method, "hosv": cfg.hosv,
+            "seed": cfg.seed, "learner": cfg.learning.learner, "config_fingerprint": cfg.fingerprint(),
+            "converged": summary.converged, "iterations": summary.iterations,
+            "convergence_iteration": summary.convergence_iteration, "learned_steps": summary.learned_steps,
+            "best_steps": summary.best_steps, "completed_iterations": summary.completed_iterations,
+            "deadlocks_by_kind": dict(summary.deadlocks_by_kind), "step_caps": summary.step_caps,
+            "frozen_at": summary.frozen_at, "fired_rules": result.fired_rules,
+            "wall_time": round(result.wall_time, 3)}
+
+
+def _stored(row: dict[str, Any]) -> RunResult:
+    from truss_des.db.runs import stored_summary
+
+    return RunResult(row["id"], stored_summary(row), float(row["wall_time"] or 0.0), int(row["fired_rules"]))
+
+
+class _Progress:
+    """What an interruption message needs: the stored run's id and how many iterations it got through."""
+
+    def __init__(self) -> None:
+        self.run_id: int | None = None
+        self.iterations = 0
+
+    def watching(self, sink):
+        progress = self
+
+        class Watched:
+            def begin_run(self, *args, **kwargs):
+                progress.run_id = sink.begin_run(*args, **kwargs)
+                return progress.run_id
+
+            def __getattr__(self, name):
+                return getattr(sink, name)
+
+        return Watched()
+
+    def interrupted(self, db: str | None) -> str:
+        done = f"{self.iterations} iteration{'s' if self.iterations != 1 else ''} finished"
+        if db is None or self.run_id is None:
+            return f"{done}, nothing stored (--no-store)" if db is None else "nothing was stored"
+        return (f"{done}; run {self.run_id} is stored in {db} with status 'interrupted' and the iterations it "
+                "finished; run the same command again to compute it in full (truss-des runs --status interrupted "
+                "lists such runs)")
 
 
 run.__doc__ += "\n\n" + EPILOG  # typer shows the docstring as help; the epilog lists every field
 
 
-def _learn(cfg: Config, sink, quiet: bool, stops: Stopper) -> RunResult:
+def _learn(cfg: Config, sink, quiet: bool, stops: Stopper, watch: _Progress) -> RunResult:
     budget = cfg.convergence.max_iterations
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[latest]}"), TimeElapsedColumn()]
@@ -107,6 +179,7 @@ def _learn(cfg: Config, sink, quiet: bool, stops: Stopper) -> RunResult:
         task = progress.add_task(f"method ({cfg.method}), {cfg.hosv} HOSVs, seed {cfg.seed}", total=budget, latest="")
 
         def update(record, run) -> None:
+            watch.iterations = record.number
             latest = f"#{record.number} {record.outcome.value} in {record.steps} steps"
             progress.update(task, completed=record.number, latest=latest)
 

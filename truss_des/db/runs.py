@@ -1,0 +1,91 @@
+"""The stored runs, as a list to read (``truss-des runs``) and as a lookup by configuration (``run`` reusing
+a stored run, as a sweep does).
+
+A run is a function of its configuration and seed, and ``runs.config_fingerprint`` hashes both (with the
+model revision), so two runs with one fingerprint are the same computation. :func:`find_complete` is how
+``truss-des run`` finds that it has already done what it is asked to do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy import func, select
+
+from truss_des.db.database import Target, reading
+from truss_des.db.models import Iteration, Run
+from truss_des.sim.records import RunSummary
+from truss_des.trace import stored_level
+from truss_des.vocabulary import DEADLOCK_KIND_COLUMNS, DEADLOCK_KINDS, TRACE_LEVELS
+
+# the columns `truss-des runs` lists, in order (learner comes from the stored configuration)
+COLUMNS = ("id", "status", "method", "learner", "hosv", "seed", "converged", "iterations", "learned_steps",
+           "best_steps", "wall_time", "sweep_id", "trace_level", "config_fingerprint")
+DEFAULT_LEARNER = "profit-sharing"  # runs stored before learning.learner existed learned this way
+
+
+@dataclass(frozen=True)
+class RunFilter:
+    """Which runs to list: each given field must match (None: any); newest first, at most ``limit``."""
+
+    method: str | None = None
+    hosv: int | None = None
+    status: str | None = None
+    sweep: int | None = None
+    limit: int | None = None
+
+
+def list_runs(target: Target, where: RunFilter = RunFilter()) -> list[dict[str, Any]]:
+    """The stored runs matching ``where``, newest first, as dicts of :data:`COLUMNS`."""
+    query = select(Run.id, Run.status, Run.method, Run.config, Run.hosv, Run.seed, Run.converged, Run.iterations,
+                   Run.learned_steps, Run.best_steps, Run.wall_time, Run.sweep_id, Run.trace_level,
+                   Run.config_fingerprint)
+    for column, value in ((Run.method, where.method), (Run.hosv, where.hosv), (Run.status, where.status),
+                          (Run.sweep_id, where.sweep)):
+        if value is not None:
+            query = query.where(column == value)
+    query = query.order_by(Run.id.desc())
+    if where.limit is not None:
+        query = query.limit(where.limit)
+    with reading(target) as connection:
+        rows = [dict(row._mapping) for row in connection.execute(query)]
+    for row in rows:
+        config = row.pop("config") or {}
+        row["learner"] = (config.get("learning") or {}).get("learner", DEFAULT_LEARNER)
+        row["converged"] = None if row["converged"] is None else bool(row["converged"])
+        row["trace_level"] = stored_level(row["trace_level"])
+    return [{name: row[name] for name in COLUMNS} for row in rows]
+
+
+def _covers(stored: str | None, wanted: str) -> bool:
+    """Whether a run stored at level ``stored`` holds everything level ``wanted`` stores."""
+    return TRACE_LEVELS.index(stored_level(stored)) <= TRACE_LEVELS.index(wanted)
+
+
+def find_complete(target: Target, fingerprint: str, trace: str) -> dict[str, Any] | None:
+    """The newest run stored ``complete`` with this configuration fingerprint and at least the rows of
+    ``trace``, as a dict of its columns; None when there is none (or no database yet)."""
+    from truss_des.db.database import Database
+
+    database = Database.of(target)
+    path = database.sqlite_path
+    if path is not None and not path.exists():
+        return None
+    query = select(Run).where(Run.config_fingerprint == fingerprint, Run.status == "complete").order_by(Run.id.desc())
+    with reading(database) as connection:
+        for row in connection.execute(query).mappings():
+            if _covers(row["trace_level"], trace):
+                found = dict(row)
+                found["fired_rules"] = connection.scalar(
+                    select(func.coalesce(func.sum(Iteration.fired_count), 0)).where(Iteration.run_id == row["id"]))
+                return found
+    return None
+
+
+def stored_summary(row: dict[str, Any]) -> RunSummary:
+    """The :class:`RunSummary` a stored run's columns hold (its rule strengths are in the ``rules`` table)."""
+    kinds = {kind: int(row[column]) for kind, column in zip(DEADLOCK_KINDS, DEADLOCK_KIND_COLUMNS) if row[column]}
+    return RunSummary(bool(row["converged"]), int(row["iterations"]), row["convergence_iteration"],
+                      row["learned_steps"], row["best_steps"], int(row["completed_iterations"]), kinds,
+                      int(row["step_caps"] or 0), frozen_at=row["frozen_at"])
