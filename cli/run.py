@@ -95,22 +95,22 @@ def run(
         cfg = load_config(config, {"learning.method": method, "hosv": hosv, "seed": seed}, set_)
         reused = None
         if store:
+            from truss_des.db.store import open_store
+
             database = parse_db(db)
-            if not again:
-                from truss_des.db.runs import find_complete
+            # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
+            with open_store(database, background=True, trace=level) as sink:  # every check of --db first
+                if not again:
+                    from truss_des.db.runs import find_complete
 
-                reused = find_complete(database, cfg.fingerprint(), level)
-            if reused is not None:
-                result = _stored(reused)
-                err_console.print(
-                    f"run {reused['id']} in {db} is this run already (same configuration and seed, fingerprint "
-                    f"{reused['config_fingerprint']}), stored complete: shown from there, not computed again; "
-                    "--again computes and stores it anew", highlight=False, soft_wrap=True)
-            else:
-                from truss_des.db.store import open_store
-
-                # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
-                with open_store(database, background=True, trace=level) as sink:
+                    reused = find_complete(database, cfg.fingerprint(), level)
+                if reused is not None:
+                    result = _stored(reused)
+                    err_console.print(
+                        f"run {reused['id']} in {db} is this run already (same configuration and seed, fingerprint "
+                        f"{reused['config_fingerprint']}), stored complete: shown from there, not computed again; "
+                        "--again computes and stores it anew", highlight=False, soft_wrap=True)
+                else:
                     result = _learn(cfg, progress.watching(sink), quiet or as_json, stops, progress)
         else:
             result = _learn(cfg, None, quiet or as_json, stops, progress)

@@ -156,6 +156,18 @@ FAST: dict[str, frozenset[str] | None] = {
     "test_cli_run.py": None,
     "test_stopping.py": None,
     "test_dependencies.py": None,
+    "test_cli_edges.py": frozenset({  # issue 16; the sweep, report and run ones stay in the whole suite
+        "test_version_prints_the_installed_version_and_exits_0",
+        "test_run_help_lists_every_field_with_a_default",
+        "test_none_unsets_an_optional_field_but_stays_a_string_elsewhere",
+        "test_a_claim_whose_methods_were_never_run_is_not_tested_and_says_what_is_missing",
+        "test_dask_without_scheduler_fails_at_once_even_on_a_dry_run",
+        "test_the_learning_curves_title_fits_inside_the_figure",
+        "test_errors_have_no_pydantic_or_click_wording",
+        "test_a_misspelt_key_in_a_config_file_gets_the_same_suggestion",
+        "test_postgres_scheme_is_read_as_postgresql",
+    }),
+    "test_readme_api.py": frozenset({"test_the_section_has_the_four_examples", "test_the_version_is_the_installed_one"}),
 }
 
 
