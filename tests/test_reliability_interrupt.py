@@ -80,6 +80,8 @@ def test_run_stops_cleanly_with_130_and_an_interrupted_run(tmp_path, sig):
     assert "Traceback" not in done.stderr and "interrupted" in done.stderr
     [(status, iterations, stored)] = _rows(db)
     assert status == "interrupted" and iterations == stored > 0
+    said = " ".join(done.stderr.split())  # what was stored, and how to go on (issue 16)
+    assert f"run 1 is stored in {db} with status 'interrupted'" in said and "run the same command again" in said
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
@@ -105,6 +107,7 @@ def test_sweep_stops_cleanly_with_130_and_interrupted_runs(tmp_path, sig):
     out, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
     assert "Traceback" not in err and "interrupted" in err
+    assert "run the same command again to resume" in " ".join(err.split())
     rows = _rows(db)
     assert rows and {status for status, _, _ in rows} == {"interrupted"}, rows
     assert len(rows) <= 2

@@ -114,11 +114,16 @@ def test_claim_4_fails_where_another_method_needs_fewer_iterations():
     assert "6 HOSVs: (c) needs fewer iterations" in result.reason
 
 
-def test_missing_methods_count_as_not_holding():
+def test_missing_methods_count_as_not_holding_and_make_the_claim_not_tested():
+    """A cell of a method never run does not hold; a claim about a method never run is 'not tested'
+    (before issue 16 claim 4 read 'reproduced' here, with (a), (b) and (d) never run)."""
     only_ce = paper_like()
     only_ce = only_ce[only_ce["method"].isin(["c", "e"])]
-    assert verdicts(only_ce) == [NOT_REPRODUCED, PARTLY, NOT_REPRODUCED, REPRODUCED]
+    assert [check(only_ce).verdict for check in claims.CHECKS] == [NOT_REPRODUCED, PARTLY, NOT_REPRODUCED,
+                                                                   REPRODUCED]
     assert "no runs of (d)" in claims.claim_half_iterations(only_ce).reason
+    assert verdicts(only_ce) == [claims.NOT_TESTED] * 4
+    assert [claims.missing_methods(n, only_ce) for n in range(1, 5)] == [["a", "b"], ["d"], ["d"], ["a", "b", "d"]]
 
 
 @pytest.mark.parametrize("holding, verdict", [(2, REPRODUCED), (1, PARTLY), (0, NOT_REPRODUCED)])

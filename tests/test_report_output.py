@@ -92,7 +92,9 @@ def test_claims_md_gives_a_verdict_for_each_claim(report_dir):
     text = (report_dir / "claims.md").read_text()
     claims = pd.read_csv(report_dir / "claims.csv")
     assert list(claims["claim"]) == [1, 2, 3, 4]
-    assert set(claims["verdict"]) <= {"reproduced", "partly", "not reproduced"}
+    # the sweep ran (a) and (e) only: every claim is about a method it never ran (issue 16)
+    assert list(claims["verdict"]) == ["not tested"] * 4
+    assert claims["reason"].str.startswith("not tested: the runs include no run of").all()
     for verdict in claims["verdict"]:
         assert f"**{verdict}**" in text
     assert "sweep 1 'report-test'" in text
