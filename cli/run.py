@@ -39,6 +39,8 @@ EPILOG = (
     "  truss-des run --method e --hosv 7 --seed 3\n\n"
     "  truss-des run --config run.toml --set learning.G=0.25 --db results.db\n\n"
     "  truss-des run --method e --hosv 7 --trace outcomes   (no fired rules or deadlock snapshots stored)\n\n"
+    "  truss-des run --hosv 7 --set 'faults.events=[{hosv=2, iteration=300, step=10, mode=\"stop\"}]'   "
+    "(HOSV 2 fails; docs/model.md, Faults)\n\n"
     "Every configuration field (set with --set FIELD=VALUE or in the --config TOML file):\n\n"
     + "\n\n".join("  " + line for line in field_reference())
 )
@@ -48,8 +50,13 @@ def _summary_table(result: RunResult) -> Table:
     summary = result.summary
     table = Table(title="learning run", show_header=False, title_justify="left")
     frozen = summary.frozen_at
-    table.add_row("converged", "yes" if summary.converged else "no (iteration budget exhausted)" if frozen is None
+    impossible = summary.impossible_at
+    table.add_row("converged", "yes" if summary.converged else
+                  f"no (stopped after iteration {impossible}: the truss can no longer be built)" if impossible
+                  else "no (iteration budget exhausted)" if frozen is None
                   else f"no (frozen at iteration {frozen}: every later iteration would repeat it)")
+    if impossible is not None:  # faults (issue 15): say why, instead of burning the budget
+        table.add_row("task impossible", f"after iteration {impossible}: {summary.impossible_reason}")
     table.add_row("iterations", str(summary.iterations))
     table.add_row("frozen at", "—" if frozen is None else f"iteration {frozen} (stopped there)")
     table.add_row("steps of the learned plan", "—" if summary.learned_steps is None else f"{summary.learned_steps:g}")

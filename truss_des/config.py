@@ -18,7 +18,7 @@ from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from truss_des.vocabulary import METHODS
+from truss_des.vocabulary import FAULT_MODES, METHODS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -45,6 +45,9 @@ FINGERPRINT_NEUTRAL_DEFAULTS: tuple[tuple[str, str, Any], ...] = (
     ("learning", "positive_on", "complete"),
     ("learning", "floor", None),
     ("learning", "learner", "profit-sharing"),
+    ("faults", "rate", 0.0),  # issue 15: fault injection; a fault-free run hashes as before faults existed
+    ("faults", "events", []),
+    ("faults", "random", None),
 )
 
 
@@ -232,6 +235,102 @@ class ConvergenceConfig(_Section):
     )
 
 
+
+# the condition fields a stuck sensor can misread, with their allowed values (docs/model.md, section 3.4)
+SENSOR_FIELDS = {"previous_action": (0, 3), "location": (0, 3), "beams_remain": (0, 1), "connected": (0, 1)}
+
+
+class FaultMode(_Section):
+    """How an HOSV fails, and for how long: shared by a listed fault and the random faults' template."""
+
+    mode: Literal[FAULT_MODES] = Field(  # type: ignore[valid-type]
+        "stop",
+        description="How the HOSV fails: 'stop' (halts where it is, for good, keeping its beam and bay slot), "
+        "'leave' (leaves the team; a beam it carries is lost for that iteration), 'slow' (travel takes "
+        "`factor` times as long), 'sensor' (condition field `field` reads `value`).",
+    )
+    factor: Optional[float] = Field(
+        None, description="mode 'slow' only: k, travel takes k times as long. Allowed: 1 <= k <= 100.")
+    field: Optional[Literal[tuple(SENSOR_FIELDS)]] = Field(  # type: ignore[valid-type]
+        None, description="mode 'sensor' only: the condition field that reads wrong: "
+        f"{', '.join(SENSOR_FIELDS)}.")
+    value: Optional[int] = Field(
+        None, description="mode 'sensor' only: the fixed value it reads: previous_action, location 0..3; "
+        "beams_remain, connected 0..1.")
+    recover_after: Optional[int] = Field(
+        None, ge=1, le=10_000_000,
+        description="A temporary fault: the HOSV is back, healthy, at the start of the iteration this many "
+        "iterations after the one it failed in. Unset = for good. Allowed: 1..1e7.",
+    )
+
+    @model_validator(mode="after")
+    def _parameters_fit_mode(self) -> FaultMode:
+        """Each mode takes exactly its own parameters: a factor on a stop is a typo, not a no-op."""
+        if self.mode == "slow":
+            if self.factor is None:
+                raise ValueError("mode 'slow' needs factor = k (travel takes k times as long); allowed: 1 <= k <= 100")
+            if not 1 <= self.factor <= 100:
+                raise ValueError(f"factor = {self.factor}: allowed 1 <= k <= 100 (a slow HOSV cannot be faster "
+                                 "than one cell per step, and k <= 0 is no travel time at all)")
+        elif self.factor is not None:
+            raise ValueError(f"factor is for mode 'slow' only, not {self.mode!r}")
+        if self.mode == "sensor":
+            if self.field is None or self.value is None:
+                raise ValueError("mode 'sensor' needs field (one of " + ", ".join(SENSOR_FIELDS)
+                                 + ") and value (the fixed reading)")
+            low, high = SENSOR_FIELDS[self.field]
+            if not low <= self.value <= high:
+                raise ValueError(f"value = {self.value}: field {self.field} reads {low}..{high}")
+        elif self.field is not None or self.value is not None:
+            raise ValueError(f"field and value are for mode 'sensor' only, not {self.mode!r}")
+        return self
+
+
+class FaultEvent(FaultMode):
+    """One listed fault: which HOSV fails, when (iteration, and step within it), and how."""
+
+    hosv: int = Field(..., ge=0, le=99, description="The HOSV that fails (0-based; must be < hosv).")
+    iteration: int = Field(..., ge=1, le=10_000_000,
+                           description="The iteration it fails in (1-based; at most convergence.max_iterations).")
+    step: int = Field(0, ge=0, le=10_000_000,
+                      description="The step of that iteration it fails at (0 = before its first decision; "
+                      "below iteration.max_steps).")
+
+
+class RandomFaults(FaultMode):
+    """What a random fault (``faults.rate``) is: its mode and parameters, and when in the iteration it strikes."""
+
+    within: int = Field(
+        50, ge=1, le=10_000_000,
+        description="A random fault strikes at a step drawn uniformly from 0..within-1 of its iteration. Allowed: 1..1e7.",
+    )
+
+
+class FaultsConfig(_Section):
+    """Fault injection (issue 15, docs/model.md "Faults"): HOSVs that fail mid-task, listed or at random."""
+
+    rate: float = Field(
+        0.0, ge=0, le=1,
+        description="p: each working HOSV fails with probability p per iteration (drawn from a generator of "
+        "its own, seeded from the run's seed). Allowed: 0 <= p <= 1.",
+    )
+    random: Optional[RandomFaults] = Field(
+        None, description="The random faults' mode and parameters (unset: mode 'stop', within 50 steps).")
+    events: list[FaultEvent] = Field(
+        default_factory=list,
+        description="Listed faults, [[faults.events]] tables of hosv, iteration, step, mode (and factor, "
+        "field + value, recover_after); at most one per HOSV.",
+    )
+
+    @property
+    def active(self) -> bool:
+        return bool(self.events) or self.rate > 0
+
+    @property
+    def random_template(self) -> RandomFaults:
+        return self.random if self.random is not None else RandomFaults()
+
+
 class Config(_Section):
     """A complete, validated learning-run configuration."""
 
@@ -243,6 +342,28 @@ class Config(_Section):
     rules: RulesConfig = RulesConfig()
     iteration: IterationConfig = IterationConfig()
     convergence: ConvergenceConfig = ConvergenceConfig()
+    faults: FaultsConfig = FaultsConfig()
+
+    @model_validator(mode="after")
+    def _faults_in_range(self) -> Config:
+        """A listed fault must name an HOSV of the team, and a moment the run can reach."""
+        seen: set[int] = set()
+        for number, event in enumerate(self.faults.events):
+            where = f"faults.events[{number}]"
+            if event.hosv >= self.hosv:
+                raise ValueError(f"{where}.hosv = {event.hosv}: no such HOSV; allowed 0..{self.hosv - 1} "
+                                 f"(hosv = {self.hosv})")
+            if event.iteration > self.convergence.max_iterations:
+                raise ValueError(f"{where}.iteration = {event.iteration}: beyond the budget; allowed "
+                                 f"1..{self.convergence.max_iterations} (convergence.max_iterations)")
+            if event.step >= self.iteration.max_steps:
+                raise ValueError(f"{where}.step = {event.step}: beyond the step cap; allowed "
+                                 f"0..{self.iteration.max_steps - 1} (iteration.max_steps)")
+            if event.hosv in seen:
+                raise ValueError(f"{where}.hosv = {event.hosv}: HOSV {event.hosv} has a fault listed already; "
+                                 "allowed: at most one listed fault per HOSV")
+            seen.add(event.hosv)
+        return self
 
 
     @property
@@ -292,6 +413,8 @@ class Config(_Section):
         for section, name, default in FINGERPRINT_NEUTRAL_DEFAULTS:
             if config[section].get(name) == default:
                 del config[section][name]
+        if config.get("faults") == {}:  # a section that is all neutral defaults did not exist before
+            del config["faults"]
         return {"model_revision": MODEL_REVISION, "config": config, "rule_files": self._rule_files()}
 
 
@@ -307,6 +430,10 @@ def _describe(error: dict[str, Any]) -> str:
     message = error["msg"]
     if error["type"] == "extra_forbidden":
         return f"{location}: unknown key"
+    if error["type"] == "value_error":  # a model validator's own sentence, which names its fields
+        message = message.removeprefix("Value error, ")
+        if not location:
+            return message
     given = error.get("input")
     shown = "" if isinstance(given, dict) else f" (got {given!r})"
     return f"{location}: {message}{shown}"
@@ -314,6 +441,7 @@ def _describe(error: dict[str, Any]) -> str:
 
 def _allowed(location: tuple[Any, ...]) -> str | None:
     model: Any = Config
+    description = None
     for part in location:
         fields = getattr(model, "model_fields", None)
         if not fields or part not in fields:

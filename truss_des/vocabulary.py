@@ -178,3 +178,9 @@ CONDITION_RANGES: tuple[int, ...] = (len(Action), len(Location), 2, 2)
 
 # the runs table's deadlock counters, one per kind, in kind order (also the report's columns)
 DEADLOCK_KIND_COLUMNS: tuple[str, ...] = tuple(f"deadlocks_{kind}" for kind in DEADLOCK_KINDS)
+
+
+# --- faults (issue 15) ----------------------------------------------------------------------------
+
+FAULT_MODES = ("stop", "leave", "slow", "sensor")  # how an HOSV fails (docs/model.md, "Faults")
+FAULT_EVENTS = ("strike", "ongoing", "recover")  # faults.event: failed here, still failed, back healthy

@@ -131,6 +131,10 @@ class Run(Base):
     step_caps: Mapped[int | None] = mapped_column(Integer)
     # the iteration at which the run froze (could only repeat itself) and was stopped; NULL if it never did
     frozen_at: Mapped[int | None] = mapped_column(Integer)
+    # issue 15 (revision 0009): the faults in force for good made the truss impossible after this
+    # iteration, and the run stopped there, for this reason; NULL otherwise
+    impossible_at: Mapped[int | None] = mapped_column(Integer)
+    impossible_reason: Mapped[str | None] = mapped_column(Text)
 
 
 class Iteration(Base):
@@ -228,6 +232,8 @@ class DeadlockWait(Base):
     target: Mapped[str | None] = mapped_column(Text)
     since: Mapped[int | None] = mapped_column(Integer)
     blocked_by: Mapped[str | None] = mapped_column(String(400))
+    # the HOSV's fault in force at that moment (stop, leave, slow, sensor; revision 0009); NULL: healthy
+    fault: Mapped[str | None] = mapped_column(String(16))
 
 
 class RuleStrength(Base):
@@ -244,5 +250,38 @@ class RuleStrength(Base):
     final_strength: Mapped[float] = mapped_column(Double)
 
 
+class Fault(Base):
+    """A fault of one HOSV in one iteration (issue 15): struck there, still in force, or over.
+
+    ``event`` is ``strike`` (the HOSV failed at ``step`` of this iteration), ``ongoing`` (it failed
+    earlier and is still failed, from step 0) or ``recover`` (it is back, healthy, from this iteration).
+    ``holding``, ``place`` and ``position`` say what it held and where it was when it struck.
+    """
+
+    __tablename__ = "faults"
+    __table_args__ = (
+        ForeignKeyConstraint(
+            ["run_id", "iteration"], ["iterations.run_id", "iterations.number"], ondelete="CASCADE"
+        ),
+        CheckConstraint(_one_of("mode", vocabulary.FAULT_MODES), name="mode"),
+        CheckConstraint(_one_of("event", vocabulary.FAULT_EVENTS), name="event"),
+    )
+
+    run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
+    hosv: Mapped[int] = mapped_column(SmallInteger, primary_key=True)
+    event: Mapped[str] = mapped_column(String(8), primary_key=True)
+    step: Mapped[int] = mapped_column(Integer)
+    mode: Mapped[str] = mapped_column(String(8))
+    origin: Mapped[str] = mapped_column(String(8))
+    factor: Mapped[float | None] = mapped_column(Double)
+    field: Mapped[str | None] = mapped_column(String(16))
+    value: Mapped[int | None] = mapped_column(SmallInteger)
+    recover_after: Mapped[int | None] = mapped_column(Integer)
+    holding: Mapped[int | None] = mapped_column(Integer)
+    place: Mapped[str | None] = mapped_column(String(64))
+    position: Mapped[int | None] = mapped_column(Integer)
+
+
 TABLES = [Sweep.__table__, Run.__table__, Iteration.__table__, FiredRule.__table__, Deadlock.__table__,
-          DeadlockWait.__table__, RuleStrength.__table__]
+          DeadlockWait.__table__, RuleStrength.__table__, Fault.__table__]

@@ -40,6 +40,7 @@ from truss_des.db.models import (
     RUN_STATUSES,
     Deadlock,
     DeadlockWait,
+    Fault,
     FiredRule,
     Iteration,
     Run,
@@ -314,7 +315,7 @@ class RunStore:
 
 def delete_run(conn: Connection, run_id: int) -> None:
     """Remove a run and every row that belongs to it, children first (no reliance on cascades)."""
-    for model in (DeadlockWait, Deadlock, FiredRule, Iteration, RuleStrength):
+    for model in (Fault, DeadlockWait, Deadlock, FiredRule, Iteration, RuleStrength):
         conn.execute(delete(model).where(model.run_id == run_id))
     conn.execute(delete(Run).where(Run.id == run_id))
 

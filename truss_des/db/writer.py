@@ -27,7 +27,7 @@ from typing import Any
 
 from sqlalchemy import Connection, insert
 
-from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration
+from truss_des.db.models import Deadlock, DeadlockWait, Fault, FiredRule, Iteration
 from truss_des.sim import records
 from truss_des.sim.records import IterationRecord
 from truss_des.trace import DEFAULT_TRACE, check_trace, keeps_deadlocks, keeps_fired_rules
@@ -37,12 +37,15 @@ ITERATION_COLUMNS = ("run_id", "number", "outcome", "steps", "fired_count", "dea
                      "vertices_connected", "simpy_events", "deadlock_subkind")
 DEADLOCK_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason", "subkind")
 WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", "holding", "task",
-                "waiting_for", "target", "since", "blocked_by")
+                "waiting_for", "target", "since", "blocked_by", "fault")
+FAULT_COLUMNS = ("run_id", "iteration", "hosv", "event", "step", "mode", "origin", "factor", "field", "value",
+                 "recover_after", "holding", "place", "position")
 
 ROWS_PER_STATEMENT = 100
 
 
 NO_FIRED: tuple[tuple, ...] = ()  # an entry's fired-rule columns at a level that stores none
+NO_FAULTS: list[tuple] = []  # an entry's fault rows when nothing failed (shared, never appended to)
 
 
 def iteration_row(run_id: int, record: IterationRecord) -> tuple:
@@ -75,10 +78,21 @@ def deadlock_rows(run_id: int, record: IterationRecord) -> tuple[list[tuple], li
              subkind)]
     waits = [
         (run_id, record.number, w.hosv, w.position, w.location, w.place, w.holding, w.task, w.waiting_for,
-         w.target, w.since, ",".join(map(str, w.blocked_by)) or None)
+         w.target, w.since, ",".join(map(str, w.blocked_by)) or None, w.fault)
         for w in deadlock.waits
     ]
     return head, waits
+
+
+def fault_rows(run_id: int, record: IterationRecord) -> list[tuple]:
+    """The iteration's fault rows (issue 15), kept at every trace level: a few rows, and the study needs them."""
+    rows = []
+    for fault in record.faults:
+        parameters = fault.parameters
+        rows.append((run_id, record.number, fault.hosv, fault.event, fault.step, fault.mode, fault.origin,
+                     parameters.get("factor"), parameters.get("field"), parameters.get("value"),
+                     parameters.get("recover_after"), fault.holding, fault.place, fault.position))
+    return rows
 
 
 def _placeholder(paramstyle: str) -> str | None:
@@ -109,11 +123,12 @@ class TraceWriter:
         counts the rows it does write.
         """
         heads, waits = deadlock_rows(run_id, record) if self._deadlocks else ([], [])
+        faults = fault_rows(run_id, record) if record.faults else NO_FAULTS
         if self._fired:
-            self._pending.append((iteration_row(run_id, record), record.fired_columns, heads, waits))
+            self._pending.append((iteration_row(run_id, record), record.fired_columns, heads, waits, faults))
             self._pending_rows += record.fired_count
         else:
-            self._pending.append((iteration_row(run_id, record), NO_FIRED, heads, waits))
+            self._pending.append((iteration_row(run_id, record), NO_FIRED, heads, waits, faults))
             self._pending_rows += 1 + len(heads) + len(waits)
 
     @property
@@ -156,14 +171,16 @@ def write_entries(connection: Connection,
     if not entries:
         return 0
     iterations = [entry[0] for entry in entries]
-    fired = list(chain.from_iterable(rows_of(row[0], row[1], columns) for row, columns, _, _ in entries
-                                     if columns))  # an entry of a level without fired rules holds NO_FIRED
+    fired = list(chain.from_iterable(rows_of(entry[0][0], entry[0][1], entry[1]) for entry in entries
+                                     if entry[1]))  # an entry of a level without fired rules holds NO_FIRED
     heads = list(chain.from_iterable(entry[2] for entry in entries))
     waits = list(chain.from_iterable(entry[3] for entry in entries))
+    faults = list(chain.from_iterable(entry[4] for entry in entries if len(entry) > 4))
     bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations, rows_per_statement=1)
     bulk_insert(connection, FiredRule.__tablename__, FIRED_COLUMNS, fired)
     bulk_insert(connection, Deadlock.__tablename__, DEADLOCK_COLUMNS, heads, rows_per_statement=1)
     bulk_insert(connection, DeadlockWait.__tablename__, WAIT_COLUMNS, waits, rows_per_statement=1)
+    bulk_insert(connection, Fault.__tablename__, FAULT_COLUMNS, faults, rows_per_statement=1)
     return len(fired)
 
 

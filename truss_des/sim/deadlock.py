@@ -38,6 +38,8 @@ if TYPE_CHECKING:
 
 def _place(hosv: Hosv) -> str:
     world = hosv.world
+    if hosv.fault == "leave":
+        return "left the team"
     if hosv.position == 0:
         return "JEM"
     bay = world.cell_bay[hosv.position]
@@ -92,7 +94,7 @@ def snapshot(hosv: Hosv) -> HosvWait:
         hosv=hosv.id, position=hosv.position, location=hosv.location, place=_place(hosv),
         holding=holding if not (hosv.carrying and holding is None) else -1,
         task=_task(hosv), waiting_for=waiting_for, target=target, since=since,
-        blocked_by=tuple(sorted(set(blocked_by) - {hosv.id})),
+        blocked_by=tuple(sorted(set(blocked_by) - {hosv.id})), fault=hosv.fault,
     )
 
 
@@ -232,7 +234,10 @@ def subclassify(waits: Sequence[HosvWait], kind: DeadlockKind, detected_by: int)
 
 def record(world: World, hosvs: Sequence[Hosv]) -> DeadlockRecord:
     waits = tuple(snapshot(h) for h in hosvs)
-    kind, reason = classify(waits)
+    # the kinds of Fig. 7 describe the working team: an HOSV that stopped or left is no part of it (its
+    # snapshot is stored all the same, marked by ``fault``, and others' ``blocked_by`` may name it)
+    team = tuple(w for w in waits if w.fault not in ("stop", "leave"))
+    kind, reason = classify(team)
     detected_by = world.deadlock_by.id
     return DeadlockRecord(time=int(world.env.now), kind=kind, detected_by=detected_by, reason=reason, waits=waits,
-                          subkind=subclassify(waits, kind, detected_by))
+                          subkind=subclassify(team, kind, detected_by))

@@ -52,6 +52,9 @@ class Hosv:
     __slots__ = ("agent", "id", "world", "env", "every_step", "period", "actions", "position", "bay_request",
                  "task", "target", "target_cell", "at_target", "carrying", "previous_action", "wait_since",
                  "blocked_since", "blocked_bay", "signal", "trace", "decision_phase", "first_of")
+    # a healthy HOSV: never halted, no fault (class attributes, slots of truss_des.sim.faults.FaultyHosv)
+    halted = False
+    fault: str | None = None
 
     def __init__(self, agent: Agent, world: World, every_step: bool, period: int, plain_events: bool = False) -> None:
         """``plain_events``: make the events of the delegated methods with SimPy's own constructors

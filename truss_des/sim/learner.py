@@ -25,7 +25,7 @@ import simpy
 
 from truss_des.config import Config, ConfigError
 from truss_des.sim import deadlock as deadlocks
-from truss_des.sim import events, reference
+from truss_des.sim import events, faults, reference
 from truss_des.sim.agent import Agent
 from truss_des.sim.hosv import FIRING_FIELDS, Hosv
 from truss_des.sim.learning import (
@@ -92,11 +92,13 @@ class CountingEnvironment(simpy.Environment):
 
 
 def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bool = False,
-             form: str = "fast") -> Episode:
+             form: str = "fast", plans: dict[int, faults.FaultPlan] | None = None, iteration: int = 0) -> Episode:
     """Run one iteration of the SimPy world with the agents' current strengths.
 
     ``form`` is ``"fast"`` (:meth:`Hosv.life` and the lean events) or ``"reference"`` (the plain form
     of :mod:`truss_des.sim.reference`): two implementations of one model, giving the same episode.
+    ``plans``: the faults of this iteration (:class:`truss_des.sim.faults.FaultSchedule`), by HOSV; those
+    HOSVs run the process of :mod:`truss_des.sim.faults` in both forms.
     """
     if form not in reference.FORMS:
         raise ValueError(f"form {form!r}: expected one of {', '.join(reference.FORMS)}")
@@ -104,15 +106,19 @@ def simulate(config: Config, truss: Truss, agents: list[Agent], count_events: bo
     world = World(env, config, truss)
     every_step = config.rules.firing == "every_step"
     plain = form == "reference"
-    hosvs = [Hosv(agent, world, every_step, config.deadlock_period, plain_events=plain) for agent in agents]
-    world.hosvs = hosvs
-    if not every_step:
-        lives = [hosv.life_at_decision_points() for hosv in hosvs]
-    elif plain:
-        lives = [reference.life(hosv) for hosv in hosvs]
+    if plans:
+        hosvs = faults.build_hosvs(agents, world, every_step, config.deadlock_period, plain, plans)
     else:
-        lives = [hosv.life() for hosv in hosvs]
-    processes = [env.process(life) for life in lives]
+        hosvs = [Hosv(agent, world, every_step, config.deadlock_period, plain_events=plain) for agent in agents]
+    world.hosvs = hosvs
+    faulty = faults.prepare(hosvs, iteration) if plans else {}
+    if not every_step:
+        lives = [faulty[h.id] if h.id in faulty else h.life_at_decision_points() for h in hosvs]
+    elif plain:
+        lives = [faulty[h.id] if h.id in faulty else reference.life(h) for h in hosvs]
+    else:
+        lives = [faulty[h.id] if h.id in faulty else h.life() for h in hosvs]
+    processes = [env.process(life) for life in lives if life is not None]
     cap = env.timeout(config.iteration.max_steps)
     cap.callbacks.append(lambda _: world.finish(Outcome.STEP_CAP))
     env.run(until=world.end)
@@ -222,7 +228,8 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
         if not trace:
             continue
         n = hosv.fired_count
-        hosv_deltas = _deltas(config, episode, hosv)
+        # an HOSV that stopped or left in this iteration learns nothing from it (faults, issue 15)
+        hosv_deltas = [0.0] * n if hosv.halted else _deltas(config, episode, hosv)
         hosv_times, states, hosv_rules, hosv_actions, hosv_performed, hosv_positions = (
             trace[k::FIRING_FIELDS] for k in range(FIRING_FIELDS))
         hosv_before, hosv_after = zip(*apply_updates(hosv.agent.strengths, hosv_rules, hosv_deltas, clip, floor))
@@ -299,11 +306,16 @@ class LearningRun:
         self.iterations = 0
         self.converged_at: int | None = None
         self.frozen_at: int | None = None
+        # fault injection (issue 15): None for a fault-free configuration, which then runs exactly as before
+        self.faults = faults.FaultSchedule(config) if config.faults.active else None
+        self.impossible_at: int | None = None
+        self.impossible_reason: str | None = None
         self.started = time.perf_counter()
 
     def __iter__(self) -> Iterator[IterationRecord]:
         budget = self.config.convergence.max_iterations
-        while self.converged_at is None and self.frozen_at is None and self.iterations < budget:
+        while (self.converged_at is None and self.frozen_at is None and self.impossible_at is None
+               and self.iterations < budget):
             yield self.step()
 
     def step(self) -> IterationRecord:
@@ -311,9 +323,13 @@ class LearningRun:
         self.iterations += 1
         agents = self.agents
         draws = [agent.draws for agent in agents]
-        episode = simulate(self.config, self.truss, agents, self.count_events, self.form)
+        schedule = self.faults
+        plans = schedule.plan(self.iterations) if schedule is not None else None
+        episode = simulate(self.config, self.truss, agents, self.count_events, self.form, plans, self.iterations)
+        fault_records = schedule.settle(self.iterations, plans) if schedule is not None else ()
+        settled = schedule is None or schedule.settled(self.iterations)
         # strengths change only in reinforce(): snapshot them only when the iteration may be a frozen one
-        candidate = self.frozen_at is None and self._may_freeze(episode.outcome, draws)
+        candidate = self.frozen_at is None and settled and self._may_freeze(episode.outcome, draws)
         strengths = [agent.strengths[:] for agent in agents] if candidate else None
         fired_columns = reinforce(self.config, episode)
         if candidate and all(agent.strengths == before for agent, before in zip(agents, strengths)):
@@ -325,12 +341,18 @@ class LearningRun:
             self.kinds[episode.deadlock.kind.value] += 1
         else:
             self.step_caps += 1
-        if self.convergence.add(episode.outcome, episode.steps):
+        if schedule is not None and schedule.resets_convergence(self.iterations, fault_records):
+            self.convergence.recent.clear()  # steps converge "again": counted from the fault on
+        if self.convergence.add(episode.outcome, episode.steps) and settled:
             self.converged_at = self.iterations
+        if schedule is not None and self.converged_at is None:
+            reason = schedule.impossible()
+            if reason is not None:
+                self.impossible_at, self.impossible_reason = self.iterations, reason
         return IterationRecord(
             number=self.iterations, outcome=episode.outcome, steps=episode.steps, fired_columns=fired_columns,
             deadlock=episode.deadlock, beams_placed=episode.beams_placed,
-            vertices_connected=episode.vertices_connected, simpy_events=episode.events,
+            vertices_connected=episode.vertices_connected, simpy_events=episode.events, faults=fault_records,
         )
 
     def _may_freeze(self, outcome: Outcome, draws: list[int]) -> bool:
@@ -359,6 +381,7 @@ class LearningRun:
             learned_steps=self.convergence.steps if converged else None, best_steps=self.best_steps,
             completed_iterations=self.completed, deadlocks_by_kind=dict(sorted(self.kinds.items())),
             step_caps=self.step_caps, rules=self.rules(), frozen_at=self.frozen_at,
+            impossible_at=self.impossible_at, impossible_reason=self.impossible_reason,
         )
 
 

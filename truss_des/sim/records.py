@@ -112,6 +112,9 @@ class HosvWait:
     target: str | None
     since: int | None
     blocked_by: tuple[int, ...] = ()
+    # the HOSV's fault in force ("stop", "leave", "slow", "sensor"), issue 15; left out of the repr, so a
+    # fault-free snapshot reads (and hashes, benchmarks/trace_digest.py) exactly as before
+    fault: str | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +143,7 @@ class IterationRecord:
     beams_placed: int = 0
     vertices_connected: int = 0
     simpy_events: int = 0
+    faults: tuple = ()  # truss_des.sim.faults.FaultRecord: what struck, went on or recovered in this iteration
 
     @property
     def fired(self) -> tuple[FiredRule, ...]:
@@ -179,19 +183,24 @@ class RunSummary:
     # the iteration after which the run could only repeat itself (no random draw, no strength change,
     # not completed): the learning loop stopped there; None when it never froze
     frozen_at: int | None = None
+    # issue 15: the iteration after which the faults in force for good made the truss impossible to build
+    # (the run stopped there), and why; None when it never happened
+    impossible_at: int | None = None
+    impossible_reason: str | None = None
 
     def __repr__(self) -> str:
-        """The dataclass repr, naming ``frozen_at`` only when it is set: a run that never froze reads (and
-        hashes, in ``benchmarks/trace_digest.py``) exactly as it did before the field existed."""
+        """The dataclass repr, naming ``frozen_at`` and the fault fields only when they are set: a run that
+        never froze reads (and hashes, in ``benchmarks/trace_digest.py``) exactly as it did before they existed."""
+        optional = ("frozen_at", "impossible_at", "impossible_reason")
         shown = ", ".join(f"{f.name}={getattr(self, f.name)!r}" for f in fields(self)
-                          if f.name != "frozen_at" or self.frozen_at is not None)
+                          if f.name not in optional or getattr(self, f.name) is not None)
         return f"{type(self).__qualname__}({shown})"
 
 
 # the summary a finished run stores in its own columns of the ``runs`` table, in this order
 SUMMARY_COLUMNS: tuple[str, ...] = ("converged", "iterations", "convergence_iteration", "learned_steps",
                                     "best_steps", "completed_iterations", "deadlocks", *DEADLOCK_KIND_COLUMNS,
-                                    "step_caps", "frozen_at")
+                                    "step_caps", "frozen_at", "impossible_at", "impossible_reason")
 
 
 def summary_columns(summary: RunSummary) -> dict[str, Any]:
@@ -206,4 +215,6 @@ def summary_columns(summary: RunSummary) -> dict[str, Any]:
     values.update((column, kinds.get(kind, 0)) for column, kind in zip(DEADLOCK_KIND_COLUMNS, DEADLOCK_KINDS))
     values["step_caps"] = summary.step_caps
     values["frozen_at"] = summary.frozen_at
+    values["impossible_at"] = summary.impossible_at
+    values["impossible_reason"] = summary.impossible_reason
     return values

@@ -100,7 +100,7 @@ class World:
         if self.vertex_connected[vertex]:
             return
         connector = self.vertex_claim[vertex]
-        if connector is None or not connector.at_target:
+        if connector is None or not connector.at_target or connector.halted:  # a stopped HOSV connects nothing
             return
         if any(not self.beam_placed[beam] for beam in self.truss.incident[vertex]):
             return
