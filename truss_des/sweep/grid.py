@@ -57,7 +57,8 @@ from truss_des.sweep.seeds import check_replicates, check_root_seed, replicate_s
 from truss_des.trace import DEFAULT_TRACE, check_trace
 
 SWEEP_KEYS = ("name", "seeds", "root_seed", "grid", "trace")
-PRESETS = ("paper", "smoke", "reproduction", "reproduction-smoke", "reproduction-mechanism")
+PRESETS = ("paper", "smoke", "reproduction", "reproduction-smoke", "reproduction-mechanism", "failsafe",
+           "failsafe-smoke")
 MAX_RUNS = 1_000_000
 
 
@@ -109,12 +110,28 @@ class PlannedRun:
     key: str
 
     def values(self, fields: tuple[str, ...]) -> tuple[Any, ...]:
-        """This run's value of each of ``fields``; "—" for a field its case leaves at the base value."""
-        return tuple(self.point.get(dotted, "—") for dotted in fields)
+        """This run's value of each of ``fields``; "—" for a field its case leaves at the base value
+        (a list value, such as ``faults.events``, as a short text: tables group runs by these)."""
+        return tuple(shown_value(self.point.get(dotted, "—")) for dotted in fields)
 
     def label(self) -> str:
-        parts = [f"{name}={value}" for name, value in self.point.items()]
+        parts = [f"{name}={shown_value(value)}" for name, value in self.point.items()]
         return ", ".join(parts + [f"seed#{self.replicate}"])
+
+
+def shown_value(value: Any) -> Any:
+    """A grid value as tables show it: scalars as they are, a list of faults as ``HOSV 0 stop @200:10``,
+    any other list as compact JSON (hashable, so runs can be grouped by it)."""
+    if not isinstance(value, (list, tuple)):
+        return value
+    if value and all(isinstance(item, dict) and "mode" in item for item in value):
+        parts = []
+        for item in value:
+            extra = "".join(f" {key}={item[key]}" for key in ("factor", "field", "value", "recover_after")
+                            if key in item)
+            parts.append(f"HOSV {item.get('hosv')} {item['mode']}{extra} @{item.get('iteration')}:{item.get('step', 0)}")
+        return "; ".join(parts)
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
 
 
 def _section(model: Any) -> bool:
