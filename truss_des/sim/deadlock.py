@@ -219,7 +219,8 @@ def subclassify(waits: Sequence[HosvWait], kind: DeadlockKind, detected_by: int)
                     frontier.append(other)
                 elif other not in blocked:
                     occupants.add(other)
-        working = any(by_id[o].waiting_for in ("connection", "beams") for o in occupants)
+        # an occupant outside the team (an HOSV that stopped in the bay, issue 15) works at nothing
+        working = any(o in by_id and by_id[o].waiting_for in ("connection", "beams") for o in occupants)
         return DeadlockSubkind.WAITING_BAY if working else DeadlockSubkind.IDLE_BAY
     holders = [w for w in waits if w.holding is not None]
     connectors = [w for w in waits if w.task and w.task.startswith("connect")]
