@@ -24,6 +24,8 @@ EPILOG = (
     "   (convergence re-decided from the stored iterations)\n\n"
     "  truss-des report --db repro.db --out results/reproduction --study reproduction"
     "   (the factorial study of issue 12: claims per configuration of readings, effects, heat map)\n\n"
+    "  truss-des report --db failsafe.db --out results/failsafe --study failsafe"
+    "   (the fail-safe study of issue 15: recovery per method and fault mode)\n\n"
     "Writes fig9.png/.svg, learning_curves.png/.svg, summary.csv/.md, claims.md/.csv and sweep.json; with "
     "--study reproduction README.md, configurations.csv, claims.csv, effects.csv, claims_map.png/.svg, configs/ "
     "and run.sh (docs/reproduction.md). The same database always gives the same bytes."
@@ -46,7 +48,7 @@ def report(
     window: Annotated[Optional[int], typer.Option(help="Re-decide convergence post hoc: consecutive completed iterations. [default: as stored]")] = None,
     tolerance: Annotated[Optional[float], typer.Option(help="Re-decide convergence post hoc: relative spread of steps allowed. [default: as stored]")] = None,
     curve_window: Annotated[int, typer.Option(help="Moving-average window of the learning curves, in iterations.")] = 25,
-    study: Annotated[Optional[str], typer.Option(help="Write a study instead of Fig. 9: 'reproduction' (the factorial over readings; --window/--tolerance then set its tolerant criterion, default 10 and 0.2).")] = None,
+    study: Annotated[Optional[str], typer.Option(help="Write a study instead of Fig. 9: 'reproduction' (the factorial over readings; --window/--tolerance then set its tolerant criterion, default 10 and 0.2) or 'failsafe' (recovery after an HOSV fails, --preset failsafe).")] = None,
 ) -> None:
     """Write the paper's Fig. 9, learning curves, per-method summary and the claims verdicts for a stored sweep."""
     from truss_des.report import ReportError, write_report
@@ -78,6 +80,9 @@ def _study(db: str, out: Path, study: str, sweep: int | None, where: list[str] |
 
     if where:
         raise fail("--where does not apply to --study: a study reads every run of its sweep", EXIT_USAGE)
+    if study == "failsafe":
+        _failsafe(db, out, sweep, window, tolerance)
+        return
     with user_errors():
         try:
             result = write_study(db, out, study=study, sweep_id=sweep, window=window, tolerance=tolerance,
@@ -95,3 +100,21 @@ def _study(db: str, out: Path, study: str, sweep: int | None, where: list[str] |
                                               else str(int((claims[c] == "reproduced").sum())))
                                   for n, c in enumerate(columns, 1)),
                       highlight=False)
+
+
+def _failsafe(db: str, out: Path, sweep: int | None, window: int | None, tolerance: float | None) -> None:
+    from truss_des.report import ReportError
+    from truss_des.report.failsafe import write_failsafe
+    from truss_des.report.study import _shown
+
+    if window is not None or tolerance is not None:
+        raise fail("--window/--tolerance do not apply to --study failsafe (its criteria are fixed: docs/sweep.md)",
+                   EXIT_USAGE)
+    with user_errors():
+        try:
+            result = write_failsafe(parse_db(db), out, sweep_id=sweep, shown=_shown(out))
+        except ReportError as exc:
+            raise fail(str(exc), EXIT_USAGE) from None
+    console.print(f"{len(result.runs)} runs → {out}: " + ", ".join(p.name for p in result.files), highlight=False)
+    console.print(f"  the paper's fail-safe claim ((c)–(e) recover, (a), (b) do not): [bold]{result.verdict}[/]",
+                  highlight=False)

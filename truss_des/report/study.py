@@ -52,7 +52,7 @@ from truss_des.report.effects import NOT_TESTED
 from truss_des.report.summary import ReportError, Selection, as_dict, flatten, post_hoc_convergence, summarize
 from truss_des.trace import stored_level
 
-STUDIES = ("reproduction",)
+STUDIES = ("reproduction", "failsafe")  # failsafe: truss_des.report.failsafe (issue 15)
 SWEEP_PREFIX = "reproduction"  # the presets reproduction and reproduction-smoke
 UNTRAINED, DEFAULT_LEARNER = "none", "profit-sharing"
 NOT_READINGS = ("seed", "hosv", "learning.method")
