@@ -36,6 +36,7 @@ from truss_des.audit.model import (
     Candidate,
     Choice,
     DeadlockList,
+    FaultNote,
     DeadlockSummary,
     Firing,
     IterationInfo,
@@ -80,8 +81,9 @@ def audit_iteration(target: Target, run_id: int, iteration: int) -> Audit:
         rules = load.rule_rows(conn, run_id)
         unfired = _unfired_candidates(fired, rules)
         earlier = load.strengths_before(conn, run_id, iteration, unfired)
+        faults = load.fault_rows(conn, run_id, iteration)
     queried = time.perf_counter() - started
-    return build_audit(run, row, head, waits, fired, rules, earlier, queried)
+    return build_audit(run, row, head, waits, fired, rules, earlier, queried, faults)
 
 
 def audit_last(target: Target, run_id: int, kind: str | None = None) -> Audit:
@@ -151,7 +153,7 @@ def _not_a_deadlock(conn: Any, run: Any, row: Any) -> str:
 # -- building the audit from rows -----------------------------------------------------------------
 
 def build_audit(run: Any, row: Any, head: Any, waits: Sequence[Any], fired: Sequence[Any], rules: Sequence[Any],
-                earlier: dict[tuple[int, int], float], query_seconds: float = 0.0) -> Audit:
+                earlier: dict[tuple[int, int], float], query_seconds: float = 0.0, faults: Sequence[Any] = ()) -> Audit:
     """The audit of one deadlocked iteration from its rows (pure: no database access)."""
     graph = wait_graph(waits, head.time)
     notes = []
@@ -163,7 +165,7 @@ def build_audit(run: Any, row: Any, head: Any, waits: Sequence[Any], fired: Sequ
         run=run,
         iteration=IterationInfo(number=row.number, outcome=row.outcome, steps=row.steps, fired_count=row.fired_count,
                                 beams_placed=row.beams_placed, vertices_connected=row.vertices_connected),
-        verdict=verdict(head, waits),
+        verdict=verdict(head, waits, faults),
         graph=graph,
         timeline=timeline(fired, waits, head.time, run.hosv),
         firings=firings,
@@ -176,7 +178,40 @@ def build_audit(run: Any, row: Any, head: Any, waits: Sequence[Any], fired: Sequ
 def _as_wait(w: Any) -> HosvWait:
     return HosvWait(hosv=w.hosv, position=w.position, location=w.location, place=w.place, holding=w.holding,
                     task=w.task, waiting_for=w.waiting_for, target=w.target, since=w.since,
-                    blocked_by=parse_blocked_by(w.blocked_by))
+                    blocked_by=parse_blocked_by(w.blocked_by), fault=getattr(w, "fault", None))
+
+
+HALTED = ("stop", "leave")  # faults after which an HOSV is no part of the working team
+_FAULT_VERBS = {"stop": "stopped", "leave": "left the team", "slow": "became slow", "sensor": "got a stuck sensor"}
+
+
+def fault_notes(faults: Sequence[Any], waits: Sequence[Any]) -> tuple[FaultNote, ...]:
+    """One note per failed HOSV: "HOSV 2 stopped at step 10 holding beam 3; HOSVs 0 and 4 wait for it"."""
+    notes = []
+    for fault in faults:
+        waited_by = tuple(sorted(w.hosv for w in waits if fault.hosv in parse_blocked_by(w.blocked_by)))
+        holding = fault.holding
+        held = ("holding beam " + str(holding) if holding is not None and holding >= 0
+                else "carrying a beam back" if holding == -1 else "holding nothing")
+        parameters = {k: getattr(fault, k) for k in ("factor", "field", "value", "recover_after")
+                      if getattr(fault, k, None) is not None}
+        detail = ""
+        if fault.mode == "slow":
+            detail = f" (travel takes {parameters.get('factor'):g} times as long)"
+        elif fault.mode == "sensor":
+            detail = f" ({parameters.get('field')} reads {parameters.get('value')})"
+        when = f"at step {fault.step}" + (f" of iteration {fault.iteration}" if fault.iteration else "")
+        sentence = f"HOSV {fault.hosv} {_FAULT_VERBS.get(fault.mode, fault.mode)}{detail} {when}"
+        if fault.mode in ("stop", "leave"):
+            in_place = fault.place is not None and holding is not None and fault.place.startswith(f"beam {holding} ")
+            sentence += f" {held}" + (" in place" if in_place else f" at {fault.place}"
+                                      if fault.mode == "stop" and fault.place else "")
+        if waited_by:
+            sentence += f"; {hosv_ids(waited_by)} {'waits' if len(waited_by) == 1 else 'wait'} for it"
+        notes.append(FaultNote(hosv=fault.hosv, mode=fault.mode, iteration=fault.iteration, step=fault.step,
+                               holding=holding, place=fault.place, parameters=parameters, waited_by=waited_by,
+                               sentence=sentence))
+    return tuple(notes)
 
 
 def parse_blocked_by(text: str | None) -> tuple[int, ...]:
@@ -189,7 +224,10 @@ def hosv_ids(ids: Sequence[int]) -> str:
     return deadlock.hosv_ids(sorted(ids)) if ids else "no HOSV"
 
 
-def verdict(head: Any, waits: Sequence[Any]) -> Verdict:
+def verdict(head: Any, waits: Sequence[Any], faults: Sequence[Any] = ()) -> Verdict:
+    notes = fault_notes(faults, waits)
+    # as the simulation classifies: the working team only (an HOSV that stopped or left is no part of it)
+    waits = [w for w in waits if getattr(w, "fault", None) not in HALTED]
     rebuilt = [_as_wait(w) for w in waits]
     recomputed, _ = classify(rebuilt)
     subkind, recorded = head.subkind, head.subkind is not None
@@ -200,7 +238,7 @@ def verdict(head: Any, waits: Sequence[Any]) -> Verdict:
     return Verdict(kind=head.kind, title=KIND_TITLES.get(head.kind, head.kind), reason=reason(head.kind, waits),
                    recorded_reason=head.reason, time=head.time, detected_by=head.detected_by,
                    consistent=recomputed.value == head.kind, subkind=subkind, subkind_text=text,
-                   subkind_recorded=recorded)
+                   subkind_recorded=recorded, faults=notes)
 
 
 def reason(kind: str, waits: Sequence[Any]) -> str:

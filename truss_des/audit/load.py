@@ -20,7 +20,7 @@ from sqlalchemy import Connection, and_, func, inspect, select, tuple_
 
 from truss_des.audit.model import AuditError, RunInfo
 from truss_des.db.database import reading  # noqa: F401 - the audit reads through load.reading
-from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
+from truss_des.db.models import Deadlock, DeadlockWait, Fault, FiredRule, Iteration, Run, RuleStrength
 
 FIRED = FiredRule.__table__
 WAITS = DeadlockWait.__table__
@@ -28,6 +28,7 @@ RULES = RuleStrength.__table__
 ITERATIONS = Iteration.__table__
 DEADLOCKS = Deadlock.__table__
 RUNS = Run.__table__
+FAULTS = Fault.__table__
 
 
 def run_info(conn: Connection, run_id: int) -> RunInfo:
@@ -74,6 +75,22 @@ def deadlock_row(conn: Connection, run_id: int, number: int) -> Any:
 def wait_rows(conn: Connection, run_id: int, number: int) -> list[Any]:
     return list(conn.execute(select(WAITS).where(WAITS.c.run_id == run_id, WAITS.c.iteration == number)
                              .order_by(WAITS.c.hosv)))
+
+
+def fault_rows(conn: Connection, run_id: int, number: int) -> list[Any]:
+    """The faults in force in iteration ``number`` (issue 15), each as the row of its strike: when and where
+    the HOSV failed (in this iteration or an earlier one), what it held, its mode and parameters."""
+    in_force = list(conn.scalars(select(FAULTS.c.hosv).where(
+        FAULTS.c.run_id == run_id, FAULTS.c.iteration == number, FAULTS.c.event.in_(("strike", "ongoing")))
+        .order_by(FAULTS.c.hosv)))
+    rows = []
+    for hosv in in_force:
+        row = conn.execute(select(FAULTS).where(
+            FAULTS.c.run_id == run_id, FAULTS.c.hosv == hosv, FAULTS.c.event == "strike", FAULTS.c.iteration <= number)
+            .order_by(FAULTS.c.iteration.desc()).limit(1)).first()
+        if row is not None:
+            rows.append(row)
+    return rows
 
 
 def fired_rows(conn: Connection, run_id: int, number: int) -> list[Any]:

@@ -66,6 +66,25 @@ class IterationInfo:
 
 
 @dataclass(frozen=True)
+class FaultNote:
+    """An HOSV that had failed when the deadlock was detected (issue 15), and who waited for it.
+
+    ``iteration`` and ``step`` say when it failed (the iteration audited or an earlier one), ``holding``
+    what it held then (a beam id, -1 a beam taken back, None nothing), ``waited_by`` the HOSVs whose
+    wait names it in ``blocked_by``; ``sentence`` says all that in words."""
+
+    hosv: int
+    mode: str
+    iteration: int
+    step: int
+    holding: int | None
+    place: str | None
+    parameters: dict[str, Any]
+    waited_by: tuple[int, ...]
+    sentence: str
+
+
+@dataclass(frozen=True)
 class Verdict:
     """The Fig. 7 kind and one sentence of evidence.
 
@@ -86,6 +105,8 @@ class Verdict:
     subkind: str | None = None
     subkind_text: str | None = None
     subkind_recorded: bool = False
+    # the HOSVs that had failed (faults, issue 15); the kinds above describe the others, the working team
+    faults: tuple[FaultNote, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,10 @@ def _header(audit: Audit) -> Text:
 
 def _verdict(audit: Audit) -> Panel:
     v = audit.verdict
-    body = Text(v.reason)
+    body = Text()
+    for note in v.faults:  # faults first: a failed HOSV is the cause the kind below does not name
+        body.append(f"fault: {note.sentence}\n", style="bold magenta")
+    body.append(v.reason)
     if v.subkind is not None:
         body.append(f"\nsub-kind {v.subkind}" + ("" if v.subkind_recorded else " (derived from the stored waits)"),
                     style="bold")

@@ -59,23 +59,27 @@ class FailsafeReport:
     sweep_name: str
 
 
-def choose_sweep(url: Target, sweep_id: int | None) -> tuple[int, str, dict[str, Any]]:
+def choose_sweeps(url: Target, sweep_id: int | None) -> tuple[list[int], str]:
+    """The study's sweeps: every sweep named like ``sweep_id`` (or like the failsafe preset), so that a study
+    run in passes (``--seeds 2``, then ``--seeds 5``: the second reuses the first's runs) is read whole."""
     sweeps = loaders.load_sweeps(url)
     listing = "; ".join(f"{int(r.id)} {r.name!r}" for r in sweeps.itertuples()) or "none"
     if sweep_id is not None:
         found = sweeps[sweeps["id"] == sweep_id]
         if found.empty:
             raise ReportError(f"no sweep {sweep_id} in the database (sweeps: {listing})")
+        name = str(found.iloc[0]["name"])
     else:
-        found = sweeps[sweeps["name"].astype(str).str.startswith(SWEEP_PREFIX)]
-        if found.empty:
+        names = sorted({str(n) for n in sweeps["name"] if str(n).startswith(SWEEP_PREFIX)})
+        if not names:
             raise ReportError(f"the database holds no failsafe sweep (sweeps: {listing}); run "
                               "`truss-des sweep --preset failsafe --db DB` first, or name a sweep with --sweep ID")
-        if len(found) > 1:
-            raise ReportError(f"the database holds {len(found)} failsafe sweeps; choose one with --sweep ID "
-                              f"(sweeps: {listing})")
-    row = found.iloc[0]
-    return int(row["id"]), str(row["name"]), as_dict(row["spec"])
+        if len(names) > 1:
+            raise ReportError(f"the database holds failsafe sweeps of {len(names)} names ({', '.join(names)}); "
+                              f"choose one with --sweep ID (sweeps: {listing})")
+        name = names[0]
+    ids = [int(i) for i in sweeps.loc[sweeps["name"].astype(str) == name, "id"]]
+    return ids, name
 
 
 def _method(flat: Mapping[str, Any]) -> str:
@@ -352,11 +356,12 @@ def write_failsafe(url: Target, out: str | Path, *, sweep_id: int | None = None,
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ReportError(f"--out {out} is a file, not a directory")
-    chosen, name, _spec = choose_sweep(database, sweep_id)
+    chosen, name = choose_sweeps(database, sweep_id)
     runs = loaders.load_runs(database)
-    runs = runs[(runs["sweep_id"] == chosen) & (runs["status"] == "complete")].copy()
+    runs = runs[runs["sweep_id"].isin(chosen) & (runs["status"] == "complete")]
+    runs = runs.drop_duplicates("run_key").copy()
     if runs.empty:
-        raise ReportError(f"sweep {chosen} {name!r} has no finished runs yet; run its sweep first")
+        raise ReportError(f"sweep {name!r} has no finished runs yet; run its sweep first")
     runs["config"] = [as_dict(c) for c in runs["config"]]
     iterations = loaders.load_iterations(database, run_id=[int(i) for i in runs["id"]])[
         ["run_id", "number", "outcome", "steps"]]
