@@ -55,7 +55,7 @@ def test_json_output_has_the_documented_shape(db):
     assert set(data["iteration"]) == {"number", "outcome", "steps", "fired_count", "beams_placed",
                                       "vertices_connected"}
     assert set(data["verdict"]) == {"kind", "title", "reason", "recorded_reason", "time", "detected_by", "consistent",
-                                    "subkind", "subkind_text", "subkind_recorded"}
+                                    "subkind", "subkind_text", "subkind_recorded", "faults"}
     assert set(data["wait_for"]) == {"nodes", "edges", "cycles", "cycles_truncated"}
     assert set(data["wait_for"]["nodes"][0]) == {"hosv", "place", "position", "location", "holding", "task",
                                                  "waiting_for", "target", "since", "waited", "blocked_by", "in_cycle"}
