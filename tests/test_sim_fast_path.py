@@ -46,6 +46,16 @@ CASES = {
         "learning": {"method": "c", "sequence": "choices", "deadlock_scope": "waiting"}},
     "decision points, bays of one, method b": {"hosv": 6, "seed": 10, "space": {"bay_capacity": 1},
                                                "rules": {"firing": "decision_point"}, "learning": {"method": "b"}},
+    # issue 15: faulty HOSVs run the process of truss_des/sim/faults.py in both forms, beside fast healthy ones
+    "faults of every mode, 8 HOSVs": {
+        "hosv": 8, "seed": 11, "convergence": {"max_iterations": 12}, "faults": {"events": [
+            {"hosv": 0, "iteration": 2, "step": 7, "mode": "slow", "factor": 2.5},
+            {"hosv": 3, "iteration": 3, "step": 12, "mode": "sensor", "field": "location", "value": 3},
+            {"hosv": 5, "iteration": 4, "step": 20, "mode": "stop", "recover_after": 3},
+            {"hosv": 6, "iteration": 5, "step": 9, "mode": "leave"}]}},
+    "random faults, decision points": {"hosv": 7, "seed": 12, "convergence": {"max_iterations": 12},
+                                       "rules": {"firing": "decision_point"},
+                                       "faults": {"rate": 0.1, "random": {"mode": "slow", "factor": 2.0}}},
 }
 
 
