@@ -143,6 +143,8 @@ def run_rows(runs: pd.DataFrame, iterations: pd.DataFrame) -> pd.DataFrame:
             "steps_after": _mean([s for o, s in post if o == "complete"][-WINDOW:]),
             "first_completion_after": _first(numbers, outcomes, fault_at),
             "recovery_strict": strict, "recovery_tolerant": None if tolerant is None else int(tolerant),
+            # iterations from the fault to the end of the first window that converges again, either criterion
+            "recovery": min(v for v in (strict, tolerant) if v is not None) if recovered else None,
             "recovered": recovered, "impossible": impossible,
             "impossible_reason": run.impossible_reason if impossible else None,
             "frozen": getattr(run, "frozen_at", None) is not None and not pd.isna(getattr(run, "frozen_at", None)),
@@ -162,12 +164,21 @@ def _ordered(frame: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     return frame.sort_values(keys, kind="stable").reset_index(drop=True)
 
 
+def balanced(rows: pd.DataFrame) -> tuple[pd.DataFrame, int]:
+    """Only the replicates (seeds) finished in every cell (method x mode x HOSVs), so that a study cut short
+    between two passes (docs/sweep.md) compares like with like; and how many runs that leaves out."""
+    cells = rows.groupby(["method", "mode", "hosv"], observed=True)["seed"].apply(set)
+    common = set.intersection(*cells) if len(cells) else set()
+    kept = rows[rows["seed"].isin(common)].reset_index(drop=True)
+    return kept, len(rows) - len(kept)
+
+
 def summarize(rows: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     """Per group: runs, completion % before/after, steps before/after, recovery times, never recovered, impossible."""
     out = []
     for key, group in rows.groupby(keys, observed=True, sort=True):
         key = key if isinstance(key, tuple) else (key,)
-        tolerant = group["recovery_tolerant"].dropna()
+        recovery = group["recovery"].dropna()
         first = group["first_completion_after"].dropna()
         out.append({**dict(zip(keys, key)), "runs": len(group),
                     "completed_before_pct": group["completed_before_pct"].mean(),
@@ -176,7 +187,8 @@ def summarize(rows: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
                     "completing_again": f"{len(first)}/{len(group)}",
                     "first_completion_after": first.mean() if len(first) else math.nan,
                     "recovered": f"{int(group['recovered'].sum())}/{len(group)}",
-                    "recovery_tolerant": tolerant.mean() if len(tolerant) else math.nan,
+                    "recovery": recovery.mean() if len(recovery) else math.nan,
+                    "recovery_median": recovery.median() if len(recovery) else math.nan,
                     "converged_again_strict": f"{int(group['recovery_strict'].notna().sum())}/{len(group)}",
                     "never_recovered": int((~group["recovered"]).sum()),
                     "impossible": int(group["impossible"].sum())})
@@ -240,7 +252,7 @@ def _fmt(value: Any, digits: int = 0) -> str:
 
 def markdown_table(summary: pd.DataFrame) -> list[str]:
     head = ("| method | fault | runs | completed before % | after % | steps before | after | completing again "
-            "| first completion (iter.) | recovered | recovery (iter.) | converged again (strict) | never | "
+            "| first completion (iter.) | recovered | recovery (iter., mean / median) | converged again (strict) | never | "
             "impossible |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in summary.itertuples():
@@ -248,7 +260,7 @@ def markdown_table(summary: pd.DataFrame) -> list[str]:
         lines.append(f"| {method} | {r.mode} | {r.runs} | {_fmt(r.completed_before_pct)} | "
                      f"{_fmt(r.completed_after_pct)} | {_fmt(r.steps_before)} | {_fmt(r.steps_after)} | "
                      f"{r.completing_again} | {_fmt(r.first_completion_after, 1)} | {r.recovered} | "
-                     f"{_fmt(r.recovery_tolerant)} | {r.converged_again_strict} | {r.never_recovered} | "
+                     f"{_fmt(r.recovery)} / {_fmt(r.recovery_median)} | {r.converged_again_strict} | {r.never_recovered} | "
                      f"{r.impossible} |")
     return lines
 
@@ -297,7 +309,7 @@ def verdict(rows: pd.DataFrame) -> tuple[str, list[str]]:
 
 
 def readme_text(name: str, rows: pd.DataFrame, summary: pd.DataFrame, word: str, lines: list[str],
-                provenance: list[str], commands: list[str], runs: pd.DataFrame) -> str:
+                provenance: list[str], commands: list[str], runs: pd.DataFrame, left_out: int = 0) -> str:
     fault_at = sorted(set(rows["fault_iteration"]))
     steps = sorted(set(rows["fault_step"]))
     kinds = {"vertex": int(rows.loc[rows["impossible"], "impossible_reason"].str.contains("vertex").sum()),
@@ -307,7 +319,7 @@ def readme_text(name: str, rows: pd.DataFrame, summary: pd.DataFrame, word: str,
             "Written by `truss-des report --study failsafe` from the database; every number below is computed from "
             "`runs.csv` / `summary.csv`. One HOSV (HOSV 0) fails at step " + ", ".join(map(str, steps))
             + " of iteration " + ", ".join(map(str, fault_at)) + " of each run and stays failed (docs/model.md, "
-            "\"Faults\"); the others go on learning.", "",
+            "\"Faults\"); the others go on learning. " + _grid_sentence(rows, left_out), "",
             "## Verdict", "",
             f"The paper's claim that (c)–(e) are the fail-safe choice — they get a team with a failed member back to "
             f"completed trusses, (a) and (b) do not — is **{word}** here (defaults of every open choice, "
@@ -328,7 +340,8 @@ def readme_text(name: str, rows: pd.DataFrame, summary: pd.DataFrame, word: str,
              "from F to it (mean over those runs).",
              f"- *recovered*: after F the steps converge again — {TOLERANT[0]} consecutive completed iterations within "
              f"{100 * TOLERANT[1]:g} % (tolerant), or the stored criterion (5 identical); *recovery*: iterations from F "
-             "to the end of the first tolerant window (mean over the runs that recover); *converged again (strict)*: "
+             "to the end of the first window that converges again under either criterion (mean and median over the "
+             "runs that recover); *converged again (strict)*: "
              "runs that converged under the stored criterion (a run stops there; it cannot stop before its fault).",
              "- *never*: runs that did not recover (budget exhausted, frozen, or impossible); *impossible*: runs the "
              "simulation stopped because the faults in force made the truss impossible (a proof, "
@@ -343,6 +356,17 @@ def readme_text(name: str, rows: pd.DataFrame, summary: pd.DataFrame, word: str,
                  f"{wall.mean():.1f} s), about {wall.sum() / 120:.0f} min of wall time on 2 workers, measured while "
                  "other jobs shared the machine.", ""]
     return "\n".join(text)
+
+
+def _grid_sentence(rows: pd.DataFrame, left_out: int) -> str:
+    cells = rows.groupby(["method", "mode", "hosv"], observed=True).ngroups
+    seeds = rows["seed"].nunique()
+    text = (f"{len(rows)} runs: {rows['method'].nunique()} methods × {rows['mode'].nunique()} fault modes × HOSVs "
+            f"{', '.join(map(str, sorted(set(rows['hosv']))))} ({cells} cells) × {seeds} seeds.")
+    if left_out:
+        text += (f" {left_out} further finished runs are left out: their seeds are not finished in every cell (the "
+                 "study was run in passes and cut short, docs/sweep.md).")
+    return text
 
 
 def write_failsafe(url: Target, out: str | Path, *, sweep_id: int | None = None, shown: str = "results/failsafe"
@@ -365,14 +389,17 @@ def write_failsafe(url: Target, out: str | Path, *, sweep_id: int | None = None,
     runs["config"] = [as_dict(c) for c in runs["config"]]
     iterations = loaders.load_iterations(database, run_id=[int(i) for i in runs["id"]])[
         ["run_id", "number", "outcome", "steps"]]
-    rows = run_rows(runs, iterations)
+    rows, left_out = balanced(run_rows(runs, iterations))
     summary = summarize(rows, ["method", "mode"])
     by_hosv = summarize(rows, ["method", "mode", "hosv"])
     word, lines = verdict(rows)
     commands = [f"truss-des sweep --preset {name} --db failsafe.db --workers 2",
                 f"truss-des report --db failsafe.db --out {shown} --study failsafe"]
-    readme = readme_text(name, rows, summary, word, lines, provenance_lines(SimpleNamespace(runs=runs)), commands,
-                         runs)
+    if rows.empty:
+        raise ReportError(f"no seed of sweep {name!r} is finished in every cell yet; finish its first pass")
+    kept_runs = runs[runs["id"].isin(rows["run_id"])]
+    readme = readme_text(name, rows, summary, word, lines, provenance_lines(SimpleNamespace(runs=kept_runs)),
+                         commands, kept_runs, left_out)
     figure = recovery_figure(completion_curves(runs, iterations, rows))
     out = prepare_output(out)
     files: list[Path] = []
