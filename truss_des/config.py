@@ -315,11 +315,13 @@ class FaultsConfig(_Section):
         "its own, seeded from the run's seed). Allowed: 0 <= p <= 1.",
     )
     random: Optional[RandomFaults] = Field(
-        None, description="The random faults' mode and parameters (unset: mode 'stop', within 50 steps).")
+        None, description="The random faults' mode and parameters: a table with mode, factor, field, value, "
+        "recover_after and within (the step is drawn from 0..within-1); unset: mode 'stop', within 50.")
     events: list[FaultEvent] = Field(
         default_factory=list,
-        description="Listed faults, [[faults.events]] tables of hosv, iteration, step, mode (and factor, "
-        "field + value, recover_after); at most one per HOSV.",
+        description="Listed faults: an array of TOML tables named faults.events, each with hosv, iteration, step, "
+        "mode (stop, leave, slow, sensor) and the mode's factor or field + value, and recover_after; at most one "
+        "per HOSV (docs/model.md, Faults).",
     )
 
     @property

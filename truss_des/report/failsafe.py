@@ -165,11 +165,25 @@ def _ordered(frame: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
 
 
 def balanced(rows: pd.DataFrame) -> tuple[pd.DataFrame, int]:
-    """Only the replicates (seeds) finished in every cell (method x mode x HOSVs), so that a study cut short
-    between two passes (docs/sweep.md) compares like with like; and how many runs that leaves out."""
-    cells = rows.groupby(["method", "mode", "hosv"], observed=True)["seed"].apply(set)
-    common = set.intersection(*cells) if len(cells) else set()
-    kept = rows[rows["seed"].isin(common)].reset_index(drop=True)
+    """The largest balanced block of runs: team sizes and seeds such that every method x fault mode x team
+    size cell holds every one of those seeds. A study cut short between two passes (docs/sweep.md) then
+    compares like with like; also returns how many finished runs that leaves out."""
+    combos = rows.groupby(["method", "mode"], observed=True).ngroups
+    seeds_of: dict[int, set[int]] = {}
+    for hosv, part in rows.groupby("hosv"):
+        cells = part.groupby(["method", "mode"], observed=True)["seed"].apply(set)
+        if len(cells) == combos:  # a team size missing a whole method x mode cell cannot be part of the block
+            seeds_of[int(hosv)] = set.intersection(*cells)
+    best: tuple[int, int, tuple[int, ...], set[int]] = (0, 0, (), set())
+    sizes = sorted(seeds_of)
+    for mask in range(1, 2 ** len(sizes)):
+        chosen = tuple(h for k, h in enumerate(sizes) if mask >> k & 1)
+        common = set.intersection(*(seeds_of[h] for h in chosen))
+        score = (len(chosen) * len(common), len(chosen))
+        if score > best[:2]:
+            best = (*score, chosen, common)
+    _, _, chosen, common = best
+    kept = rows[rows["hosv"].isin(chosen) & rows["seed"].isin(common)].reset_index(drop=True)
     return kept, len(rows) - len(kept)
 
 
@@ -238,7 +252,11 @@ def recovery_figure(curves: pd.DataFrame) -> Figure:
         ax.set_xlabel("iterations after the fault")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel(f"runs completing (%), {CURVE}-iteration mean")
-    axes[-1].legend(fontsize=8, loc="upper left")
+    labelled: dict[str, Any] = {}
+    for ax in axes:  # one legend for every method drawn in any panel
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            labelled.setdefault(label, handle)
+    figure.legend(list(labelled.values()), list(labelled), loc="outside right center", fontsize=8)
     return figure
 
 
@@ -293,6 +311,9 @@ def verdict(rows: pd.DataFrame) -> tuple[str, list[str]]:
         done = {name: frame["completed_after_pct"].mean() for name, frame in
                 (("c-e", claimed), ("a-b", other), ("untrained", untrained)) if not frame.empty}
         holds = all(rec["c-e"] > rec[k] and done["c-e"] > done[k] for k in rec if k != "c-e")
+        kept = {name: frame["completed_after_pct"].mean() / frame["completed_before_pct"].mean()
+                for name, frame in (("c-e", claimed), ("a-b", other), ("untrained", untrained))
+                if not frame.empty and frame["completed_before_pct"].mean() > 0}
         held += holds
         impossible = int(rows[rows["mode"] == mode]["impossible"].sum())
         lines.append(
@@ -301,7 +322,10 @@ def verdict(rows: pd.DataFrame) -> tuple[str, list[str]]:
             f"{done['a-b']:.0f} %" + (f"; untrained play {100 * rec['untrained']:.0f} % and {done['untrained']:.0f} %"
                                        if "untrained" in rec else "")
             + (f" ({impossible} runs stopped as impossible)" if impossible else "")
-            + f" — {'holds' if holds else 'does not hold'}.")
+            + f" — {'holds' if holds else 'does not hold'}. Completion after the fault as a share of completion "
+            "before it: " + ", ".join(f"{label} {100 * kept[key]:.0f} %" for key, label in
+                                      (("c-e", "(c)–(e)"), ("a-b", "(a), (b)"), ("untrained", "untrained"))
+                                      if key in kept) + ".")
     if not checked:
         return "not tested", lines or ["- the sweep has no runs of both (c)–(e) and (a), (b) under one fault mode."]
     word = "supported" if held == checked else "partly supported" if held else "not supported"
@@ -324,6 +348,12 @@ def readme_text(name: str, rows: pd.DataFrame, summary: pd.DataFrame, word: str,
             f"The paper's claim that (c)–(e) are the fail-safe choice — they get a team with a failed member back to "
             f"completed trusses, (a) and (b) do not — is **{word}** here (defaults of every open choice, "
             f"{len(rows)} runs):", ""] + lines + [
+            "",
+            "Read with `results/paper/README.md`: with the defaults, (c)–(e) seldom converge even without a fault, so "
+            "*recovered* (converging again after the fault) is rare for every method; completion before and after "
+            "the fault, and its share kept, say more. The verdict is the rule in `truss_des/report/failsafe.py` "
+            "(`verdict`): per fault mode, (c)–(e) must recover more often *and* complete more after the fault than "
+            "both (a), (b) and untrained play.",
             "",
             f"Runs stopped because the truss could no longer be built: {int(rows['impossible'].sum())} "
             f"(a stopped HOSV holding a vertex: {kinds['vertex']}; a beam stuck short of its place or on its way "
