@@ -70,6 +70,7 @@ def test_balanced_keeps_only_seeds_finished_in_every_cell():
 def test_the_verdict_compares_c_to_e_with_a_and_b_per_mode():
     def rows(method, recovered, after):
         return {"method": method, "mode": "leave", "recovered": recovered, "completed_after_pct": after,
+                "completed_before_pct": 50.0,
                 "impossible": False}
 
     frame = pd.DataFrame([rows("c", True, 80), rows("e", True, 70), rows("a", False, 20), rows("b", False, 30)])
