@@ -76,6 +76,6 @@ def test_the_verdict_compares_c_to_e_with_a_and_b_per_mode():
     frame = pd.DataFrame([rows("c", True, 80), rows("e", True, 70), rows("a", False, 20), rows("b", False, 30)])
     word, lines = verdict(frame)
     assert word == "supported" and "holds" in lines[0]
-    frame.loc[frame["method"] == "a", ["recovered", "completed_after_pct"]] = [True, 95]
+    frame.loc[frame["method"].isin(["a", "b"]), ["recovered", "completed_after_pct"]] = [True, 95]
     word, _ = verdict(frame)
     assert word == "not supported"
