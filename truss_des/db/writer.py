@@ -45,7 +45,6 @@ ROWS_PER_STATEMENT = 100
 
 
 NO_FIRED: tuple[tuple, ...] = ()  # an entry's fired-rule columns at a level that stores none
-NO_FAULTS: list[tuple] = []  # an entry's fault rows when nothing failed (shared, never appended to)
 
 
 def iteration_row(run_id: int, record: IterationRecord) -> tuple:
@@ -123,12 +122,14 @@ class TraceWriter:
         counts the rows it does write.
         """
         heads, waits = deadlock_rows(run_id, record) if self._deadlocks else ([], [])
-        faults = fault_rows(run_id, record) if record.faults else NO_FAULTS
+        # an iteration with faults (issue 15) carries its fault rows as a fifth element; one without keeps the
+        # four-element entry it always had
+        faults = (fault_rows(run_id, record),) if record.faults else ()
         if self._fired:
-            self._pending.append((iteration_row(run_id, record), record.fired_columns, heads, waits, faults))
+            self._pending.append((iteration_row(run_id, record), record.fired_columns, heads, waits, *faults))
             self._pending_rows += record.fired_count
         else:
-            self._pending.append((iteration_row(run_id, record), NO_FIRED, heads, waits, faults))
+            self._pending.append((iteration_row(run_id, record), NO_FIRED, heads, waits, *faults))
             self._pending_rows += 1 + len(heads) + len(waits)
 
     @property
