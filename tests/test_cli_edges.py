@@ -46,9 +46,20 @@ def help_defaults() -> dict[str, str]:
     return dict(re.findall(r"^\s*│?\s*([a-z_]+(?:\.[A-Za-z_]+)*) = (\S+?): ", output, re.M))
 
 
+def leaf_fields(model, prefix: str = "") -> list[str]:
+    """Every leaf field of the configuration model, dotted: what `run --help` must list."""
+    names = []
+    for name, info in model.model_fields.items():
+        if hasattr(info.annotation, "model_fields"):
+            names += leaf_fields(info.annotation, f"{prefix}{name}.")
+        else:
+            names.append(prefix + name)
+    return names
+
+
 def test_run_help_lists_every_field_with_a_default():
     defaults = help_defaults()
-    assert len(defaults) == 28
+    assert set(defaults) == set(leaf_fields(Config))
     assert defaults["learning.clip"] == "true" and defaults["iteration.deadlock_period"] == "none"
     assert defaults["learning.method"] == '"e"' and defaults["rules.per_hosv"] == "{}"
 
