@@ -11,6 +11,7 @@ from truss_des.cli import query as query_command
 from truss_des.cli import report as report_command
 from truss_des.cli import run as run_command
 from truss_des.cli import sweep as sweep_command
+from truss_des.cli import ui as ui_command
 
 app = typer.Typer(
     name="truss-des",
@@ -39,6 +40,7 @@ app.add_typer(db_command.app, name="db")
 app.command("sweep")(sweep_command.sweep)
 app.command("audit")(audit_command.audit)
 app.command("report")(report_command.report)
+app.command("ui")(ui_command.ui)
 
 
 def main() -> None:  # pragma: no cover - console entry

@@ -1,0 +1,37 @@
+// Draws every figure of the page: each <script type="application/json" class="figure-spec"> holds a
+// Plotly specification built by the server (truss_des/ui/charts.py) for the element whose id is its
+// data-target. No inline script exists on any page (the Content-Security-Policy forbids it).
+"use strict";
+
+function drawFigures() {
+  const specs = document.querySelectorAll("script.figure-spec");
+  const drawn = [];
+  for (const element of specs) {
+    const target = document.getElementById(element.dataset.target);
+    if (!target) continue;
+    const spec = JSON.parse(element.textContent);
+    drawn.push(Plotly.newPlot(target, spec.data, spec.layout,
+                              {responsive: true, displaylogo: false}));
+  }
+  Promise.all(drawn).then(() => { document.body.dataset.figures = String(drawn.length); });
+}
+
+function wireSelection() {
+  // "compare" buttons stay disabled until at least one run is ticked
+  for (const form of document.querySelectorAll("form.compare")) {
+    const button = form.querySelector("button[type=submit]");
+    const update = () => {
+      const ticked = form.querySelectorAll("input[name=run]:checked").length;
+      button.disabled = ticked === 0;
+      button.textContent = ticked ? `compare ${ticked} selected` : "compare selected";
+    };
+    form.addEventListener("change", update);
+    update();
+  }
+}
+
+document.addEventListener("DOMContentLoaded", () => {
+  wireSelection();
+  if (typeof Plotly !== "undefined") drawFigures();
+  else document.body.dataset.figures = "0";
+});
