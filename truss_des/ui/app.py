@@ -27,7 +27,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from jinja2 import Environment, FileSystemLoader
+from jinja2 import Environment, FileSystemLoader, pass_context
 from starlette.applications import Starlette
 from starlette.exceptions import HTTPException
 from starlette.middleware import Middleware
@@ -92,7 +92,13 @@ def _templates() -> Jinja2Templates:
     environment = Environment(loader=FileSystemLoader(str(HERE / "templates")), autoescape=True,
                               trim_blocks=True, lstrip_blocks=True)
     environment.filters["fmt"] = _format
+    environment.globals["url_for"] = _path_for  # paths, not absolute URLs: links never name a host
     return Jinja2Templates(env=environment)
+
+
+@pass_context
+def _path_for(context: Any, name: str, /, **params: Any) -> str:
+    return str(context["request"].app.url_path_for(name, **params))
 
 
 def _format(value: Any) -> str:

@@ -83,7 +83,7 @@ def deadlock_kinds(iterations: Sequence[tuple]) -> dict:
             start = (int(number) - 1) // width * width + 1
             counts[kind][start] = counts[kind].get(start, 0) + 1
     starts = sorted({(int(row[0]) - 1) // width * width + 1 for row in iterations})
-    traces = [{"type": "bar", "name": f"({kind}) {KIND_TITLES.get(kind, kind)}" if kind != "other" else "other",
+    traces = [{"type": "bar", "name": KIND_TITLES.get(kind, kind),
                "x": starts, "y": [counts[kind].get(s, 0) for s in starts], "width": width * 0.9,
                "offset": 0, "marker": {"color": KIND_COLOURS[kind]}}
               for kind in DEADLOCK_KINDS if counts[kind]]
@@ -101,7 +101,10 @@ def strengths(series: Mapping[int, Sequence[float | None]], labels: Mapping[int,
     """Strength (mean over the HOSVs) of each rule learning chooses between, at the start of each iteration."""
     traces = [{"type": "scatter", "mode": "lines", "name": labels.get(rule_id, f"rule {rule_id}"),
                "x": list(range(1, len(values) + 1)), "y": list(values)} for rule_id, values in series.items()]
-    layout = {"title": {"text": "Strength of the rules HOSVs choose between (mean over HOSVs)"}, "height": 380,
+    layout = {"title": {"text": "Strength of the rules HOSVs choose between (mean over HOSVs), at the start of "
+                                "each iteration"}, "height": 460,
+              "legend": {"orientation": "v", "x": 1.02, "y": 1, "font": {"size": 10}},
+              "margin": {"l": 60, "r": 20, "t": 40, "b": 50},
               "xaxis": {"title": {"text": "iteration"}}, "yaxis": {"title": {"text": "strength"},
                                                                    "range": [-0.02, 1.02]}}
     return _figure(traces, layout)
@@ -185,8 +188,7 @@ def fig9(table: pd.DataFrame) -> dict:
     sizes = sorted(int(h) for h in table["hosv"].unique())
     methods = [m for m in METHODS if m in set(table["method"])]
     traces: list[dict[str, Any]] = []
-    for axis, (mean, std, panel) in enumerate((("steps_mean", "steps_std", "steps after learning"),
-                                               ("iterations_mean", "iterations_std", "iterations until learning"))):
+    for axis, (mean, std) in enumerate((("steps_mean", "steps_std"), ("iterations_mean", "iterations_std"))):
         suffix = "" if axis == 0 else "2"
         crosses_x, crosses_text = [], []
         for method in methods:
@@ -212,7 +214,6 @@ def fig9(table: pd.DataFrame) -> dict:
                            "yaxis": f"y{suffix}", "x": [c[0] for c in crosses_x], "y": [0] * len(crosses_x),
                            "hovertext": crosses_text, "hoverinfo": "text",
                            "marker": {"symbol": "x", "size": 12, "color": CROSS_COLOR}})
-        del panel
     layout = {"title": {"text": "Fig. 9: (i) steps after learning, (ii) iterations until learning"},
               "barmode": "group", "height": 620, "grid": {"rows": 2, "columns": 1, "pattern": "independent"},
               "xaxis": {"title": {"text": "number of HOSVs"}, "type": "category"},

@@ -151,6 +151,8 @@ def _where_item(item: str) -> tuple[str, str]:
         raise FilterError(f"a configuration filter is FIELD=VALUE, e.g. learning.G=0.25, not {item!r}")
     if name not in config_fields():
         raise FilterError(f"{name!r} is not a configuration field; fields: {', '.join(config_fields())}")
+    if value.lower() in ("nan", "inf", "+inf", "-inf", "infinity", "-infinity"):
+        raise FilterError(f"{name}: {value!r} is not a usable number")
     return name, value
 
 
@@ -166,8 +168,6 @@ def _config_condition(name: str, value: str) -> Any:
         number = float(value)
     except ValueError:
         return element.as_string() == value
-    if math.isnan(number) or math.isinf(number):
-        raise FilterError(f"{name}: {value!r} is not a usable number")
     return element.as_float() == number
 
 
