@@ -20,8 +20,10 @@ page, a database that cannot be read a 503 page with the library's message; neve
 from __future__ import annotations
 
 import ipaddress
+import signal
 import socket
 import sys
+import threading
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
@@ -209,16 +211,25 @@ def serve(target: Target, sock: socket.socket, *, host: str) -> None:
     import uvicorn
 
     database = Database.of(target)
-    port = sock.getsockname()[1]
     allowed = None if not is_loopback(host) else ["127.0.0.1", "localhost", "::1", "[::1]", host]
-    del port
     app = create_app(database, allowed_hosts=allowed)
     config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off",
                             timeout_graceful_shutdown=3, server_header=False)
     server = uvicorn.Server(config)
+    # uvicorn stops gracefully on SIGINT and SIGTERM, then raises the signal again for the handler that
+    # was there before; for SIGTERM that would be the default one, which kills the process (exit -15)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         server.run(sockets=[sock])
-    except KeyboardInterrupt:  # uvicorn re-raises the signal it stopped on, once it has stopped
+    except KeyboardInterrupt:  # the signal it stopped on, raised again once it has stopped
         pass
     finally:
         sock.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
