@@ -105,7 +105,7 @@ def test_each_page_loads_and_draws_without_console_errors(server, page, shots, n
         page.errors = [e for e in page.errors if "404" not in e]  # the browser logs the page's own 404
     else:
         assert response.status == 200
-    figures = page.tab.eval_on_selector_all("script.figure-spec", "specs => specs.length")
+    figures = page.tab.eval_on_selector_all("script.figure-spec, .figure[data-src]", "specs => specs.length")
     assert page.tab.evaluate("document.body.dataset.figures") == str(figures)
     drawn = page.tab.eval_on_selector_all(".figure .main-svg", "svgs => svgs.length")
     assert drawn >= figures

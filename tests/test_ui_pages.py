@@ -154,7 +154,8 @@ def test_run_page_shows_configuration_summary_and_the_three_charts(client, ui_db
     run_id = SWEEP_RUNS[1]
     page = client.get(f"/run/{run_id}").text
     charts = figures(page)
-    assert set(charts) == {"learning-curve", "deadlock-kinds", "strengths"}
+    assert set(charts) == {"learning-curve", "deadlock-kinds"}
+    assert f'<div id="strengths" class="figure" data-src="/run/{run_id}/strengths.json">' in page
     iterations = loaders.load_iterations(ui_db, run_id=run_id)
     curve = charts["learning-curve"]["data"]
     assert [t["name"] for t in curve] == ["steps (completed iteration)", "steps, moving average of 25",
@@ -175,7 +176,7 @@ def test_the_strengths_chart_is_each_chosen_rule_s_mean_strength_at_the_start_of
     """Checked against the trace read forwards: a rule's strength at the start of iteration k is the
     strength_after of its last firing before k (else its initial strength), averaged over the HOSVs."""
     run_id = SWEEP_RUNS[0]
-    chart = figures(client.get(f"/run/{run_id}").text)["strengths"]["data"]
+    chart = client.get(f"/run/{run_id}/strengths.json").json()["data"]
     fired = loaders.load_fired_rules(ui_db, run_id=run_id)  # ordered by iteration, hosv, order_i
     rules = loaders.load_rules(ui_db, run_id=run_id)
     count = len(loaders.load_iterations(ui_db, run_id=run_id))
@@ -207,7 +208,7 @@ def test_iterations_table_filters_by_outcome_and_links_deadlocks_to_their_audit(
 
 def test_a_run_stored_without_its_trace_says_why_it_has_no_strengths(client):
     page = client.get(f"/run/{RUN_OUTCOMES}").text
-    assert "strengths" not in figures(page)
+    assert 'id="strengths"' not in page
     assert "stored without its fired-rule trace (trace level outcomes)" in page
 
 
@@ -279,6 +280,7 @@ def test_compare_puts_runs_side_by_side_with_the_fields_that_differ(client):
     ("/run/1/iteration/99", 404, "run 1 has no iteration 99"),
     ("/run/999/iteration/1", 404, "no run 999 in this database"),
     ("/run/999/iteration/1/audit.json", 404, "no run 999"),
+    ("/run/999/strengths.json", 404, "no run 999"),
     ("/sweep/7", 404, "no sweep 7 in this database"),
     ("/compare?run=1&run=999", 404, "no run 999 in this database"),
     ("/compare", 400, "select between 1 and 12 runs to compare (got 0)"),

@@ -147,6 +147,7 @@ def create_app(target: Target, *, allowed_hosts: list[str] | None = None) -> Sta
         Route("/", routes.home, name="home"),
         Route("/runs", routes.runs, name="runs"),
         Route("/run/{run_id:int}", routes.run, name="run"),
+        Route("/run/{run_id:int}/strengths.json", routes.run_strengths, name="run_strengths"),
         Route("/run/{run_id:int}/iteration/{number:int}", routes.iteration, name="iteration"),
         Route("/run/{run_id:int}/iteration/{number:int}/audit.json", routes.iteration_json, name="audit_json"),
         Route("/sweeps", routes.sweeps, name="sweeps"),

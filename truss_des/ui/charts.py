@@ -97,12 +97,28 @@ def rule_label(rule: Mapping[str, Any]) -> str:
     return f"rule {rule['rule_id']}: {rule['condition']} → {ACTION_LABELS.get(int(rule['action']), rule['action'])}"
 
 
+MAX_POINTS = 300  # points per line of the strengths chart; a longer run is drawn at every k-th iteration
+
+
+def sampled(count: int, most: int = MAX_POINTS) -> list[int]:
+    """Iterations 1..count, or every k-th of them (the first and the last always) when there are more than ``most``."""
+    step = max(1, math.ceil(count / most))
+    chosen = list(range(1, count + 1, step))
+    if chosen and chosen[-1] != count:
+        chosen.append(count)
+    return chosen
+
+
 def strengths(series: Mapping[int, Sequence[float | None]], labels: Mapping[int, str]) -> dict:
-    """Strength (mean over the HOSVs) of each rule learning chooses between, at the start of each iteration."""
+    """Strength (mean over the HOSVs) of each rule learning chooses between, at the start of each iteration
+    (every k-th iteration past :data:`MAX_POINTS` of them)."""
+    count = max((len(v) for v in series.values()), default=0)
+    xs = sampled(count)
     traces = [{"type": "scatter", "mode": "lines", "name": labels.get(rule_id, f"rule {rule_id}"),
-               "x": list(range(1, len(values) + 1)), "y": list(values)} for rule_id, values in series.items()]
-    layout = {"title": {"text": "Strength of the rules HOSVs choose between (mean over HOSVs), at the start of "
-                                "each iteration"}, "height": 460,
+               "x": xs, "y": [values[x - 1] for x in xs]} for rule_id, values in series.items()]
+    every = "" if len(xs) == count else f" (every {xs[1] - xs[0]}th)"
+    layout = {"title": {"text": f"Strength of the rules HOSVs choose between (mean over HOSVs), at the start of "
+                                f"each iteration{every}"}, "height": 460,
               "legend": {"orientation": "v", "x": 1.02, "y": 1, "font": {"size": 10}},
               "margin": {"l": 60, "r": 20, "t": 40, "b": 50},
               "xaxis": {"title": {"text": "iteration"}}, "yaxis": {"title": {"text": "strength"},

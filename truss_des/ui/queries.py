@@ -265,16 +265,21 @@ def _overlap(first: str, second: str) -> bool:
 def choice_rules(rules: Sequence[Mapping[str, Any]]) -> list[int]:
     """The rule ids that can compete in a roulette: their condition overlaps another rule's of the same
     HOSV that has another action. These are the rules learning can move; the rest are routines."""
-    by_hosv: dict[int, list[Mapping[str, Any]]] = {}
+    by_hosv: dict[int, list[tuple[int, str, int]]] = {}
     for rule in rules:
-        by_hosv.setdefault(int(rule["hosv"]), []).append(rule)
+        by_hosv.setdefault(int(rule["hosv"]), []).append(
+            (int(rule["rule_id"]), str(rule["condition"]), int(rule["action"])))
     chosen: set[int] = set()
-    for own in by_hosv.values():
-        for rule in own:
-            if any(other["rule_id"] != rule["rule_id"] and other["action"] != rule["action"]
-                   and _overlap(str(other["condition"]), str(rule["condition"])) for other in own):
-                chosen.add(int(rule["rule_id"]))
+    for own in {tuple(sorted(v)) for v in by_hosv.values()}:  # HOSVs usually share one rule set
+        chosen.update(_competing(own))
     return sorted(chosen)
+
+
+@lru_cache(maxsize=64)
+def _competing(rules: tuple[tuple[int, str, int], ...]) -> frozenset[int]:
+    return frozenset(rule_id for rule_id, condition, action in rules
+                     if any(other != rule_id and other_action != action and _overlap(other_condition, condition)
+                            for other, other_condition, other_action in rules))
 
 
 def chosen_rule_strengths(conn: Connection, run_id: int, rule_ids: Sequence[int], iterations: int,

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import contextlib
 import json
+import threading
+from collections import OrderedDict
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import Connection
+from sqlalchemy import Connection, func, select
 from starlette.exceptions import HTTPException
 from starlette.requests import Request
 from starlette.responses import JSONResponse, RedirectResponse, Response
@@ -38,12 +40,36 @@ class NotFound(HTTPException):
         super().__init__(404, message)
 
 
+class Cache:
+    """A small thread-safe LRU of computed chart specifications (for finished runs only)."""
+
+    def __init__(self, size: int = 32) -> None:
+        self.size = size
+        self.items: OrderedDict[Any, Any] = OrderedDict()
+        self.lock = threading.Lock()
+
+    def get(self, key: Any) -> Any:
+        with self.lock:
+            if key in self.items:
+                self.items.move_to_end(key)
+                return self.items[key]
+            return None
+
+    def put(self, key: Any, value: Any) -> None:
+        with self.lock:
+            self.items[key] = value
+            self.items.move_to_end(key)
+            while len(self.items) > self.size:
+                self.items.popitem(last=False)
+
+
 @dataclass(frozen=True)
 class Dashboard:
-    """What every page needs: the database (opened read-only per request) and the templates."""
+    """What every page needs: the database (opened read-only per request), the templates, a chart cache."""
 
     database: Database
     templates: Jinja2Templates
+    cache: Cache = field(default_factory=Cache)
 
     @contextlib.contextmanager
     def reading(self) -> Iterator[Connection]:
@@ -101,26 +127,47 @@ def run(request: Request) -> Response:
             raise NotFound(f"no run {run_id} in this database")
         iterations = queries.iteration_rows(conn, run_id)
         rules = queries.rule_rows(conn, run_id)
-        chosen = queries.choice_rules(rules)
         has_trace = queries.fired_rule_count(conn, run_id) > 0
-        series = (queries.chosen_rule_strengths(conn, run_id, chosen, len(iterations), rules)
-                  if has_trace else {})
         sweep = queries.sweep_row(conn, row["sweep_id"]) if row["sweep_id"] is not None else None
     labels = {r["rule_id"]: charts.rule_label(r) for r in rules}
+    chosen = queries.choice_rules(rules)
     shown = [it for it in iterations if outcome is None or it[1] == outcome]
     pages = max(1, -(-len(shown) // ITERATIONS_PER_PAGE))
     ipage = min(ipage, pages)
-    config = _flat_config(row["config"])
     figures = {"learning-curve": charts.learning_curve(row, iterations),
                "deadlock-kinds": charts.deadlock_kinds(iterations)}
-    if series:
-        figures["strengths"] = charts.strengths(series, labels)
     counts = {o: sum(1 for it in iterations if it[1] == o) for o in OUTCOMES}
-    return board.page(request, "run.html", run=row, sweep=sweep, config=config, figures=figures,
-                      counts=counts, outcomes=OUTCOMES, outcome=outcome, has_trace=has_trace,
+    return board.page(request, "run.html", run=row, sweep=sweep, config=_flat_config(row["config"]),
+                      figures=figures, counts=counts, outcomes=OUTCOMES, outcome=outcome,
+                      has_trace=has_trace and bool(chosen) and bool(iterations),
+                      trace_stored=has_trace,
                       iterations=shown[(ipage - 1) * ITERATIONS_PER_PAGE: ipage * ITERATIONS_PER_PAGE],
                       ipage=ipage, pages=pages, chosen=[labels[r] for r in chosen if r in labels],
                       summary=_summary(row))
+
+
+def run_strengths(request: Request) -> Response:
+    """The strengths chart of a run, as JSON: its own request, because it reads the run's whole fired-rule
+    trace (a second or more for a 1000-iteration run) and the rest of the run page should not wait for it.
+    A finished run's series is kept in memory (the database is only read; a finished run does not change)."""
+    board: Dashboard = request.app.state.board
+    run_id = request.path_params["run_id"]
+    with board.reading() as conn:
+        row = queries.run_row(conn, run_id)
+        if row is None:
+            raise NotFound(f"no run {run_id} in this database")
+        key = (run_id, str(row["finished_at"])) if row["status"] != "running" else None
+        spec = board.cache.get(key) if key is not None else None
+        if spec is None:
+            rules = queries.rule_rows(conn, run_id)
+            chosen = queries.choice_rules(rules)
+            count = conn.scalar(select(func.count()).select_from(queries.ITERATIONS)
+                                .where(queries.ITERATIONS.c.run_id == run_id)) or 0
+            series = queries.chosen_rule_strengths(conn, run_id, chosen, int(count), rules)
+            spec = charts.strengths(series, {r["rule_id"]: charts.rule_label(r) for r in rules})
+            if key is not None:
+                board.cache.put(key, spec)
+    return JSONResponse(spec)
 
 
 SUMMARY_FIELDS = ("status", "converged", "iterations", "convergence_iteration", "learned_steps", "best_steps",

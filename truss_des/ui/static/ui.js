@@ -13,7 +13,27 @@ function drawFigures() {
     drawn.push(Plotly.newPlot(target, spec.data, spec.layout,
                               {responsive: true, displaylogo: false}));
   }
-  Promise.all(drawn).then(() => { document.body.dataset.figures = String(drawn.length); });
+  // figures that take the server longer (a run's strengths read its whole trace) come as JSON of their own
+  for (const target of document.querySelectorAll(".figure[data-src]")) {
+    target.textContent = "loading…";
+    drawn.push(fetch(target.dataset.src, {headers: {accept: "application/json"}})
+      .then(response => {
+        if (!response.ok) throw new Error(`${target.dataset.src}: ${response.status}`);
+        return response.json();
+      })
+      .then(spec => {
+        target.textContent = "";
+        return Plotly.newPlot(target, spec.data, spec.layout, {responsive: true, displaylogo: false});
+      })
+      .catch(error => {
+        target.textContent = `could not draw this chart (${error.message})`;
+        console.error(error.message);
+        throw error;
+      }));
+  }
+  Promise.allSettled(drawn).then(results => {
+    document.body.dataset.figures = String(results.filter(r => r.status === "fulfilled").length);
+  });
 }
 
 function wireSelection() {
