@@ -128,7 +128,7 @@ def test_the_filter_form_changes_the_table(server, page, ui_db):  # noqa: F811
     shown = page.tab.eval_on_selector_all("#runs tbody tr[data-run]", "rows => rows.length")
     assert shown == len(runs)
     page.tab.check("input[name=method][value=e]")
-    page.tab.select_option("select[name=hosv]", "5")
+    page.tab.fill("input[name=hosv]", "5")
     page.tab.click("#apply")
     page.tab.wait_for_url("**/runs?*method=e*")
     page.tab.wait_for_function("document.body.dataset.figures !== undefined")

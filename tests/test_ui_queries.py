@@ -76,3 +76,23 @@ def test_deadlock_kinds_are_counted_in_bins(iterations, width):
     spec = charts.deadlock_kinds(rows)
     assert charts.bin_width(iterations) == width
     assert sum(sum(t["y"]) for t in spec["data"]) == sum(1 for n in range(1, iterations + 1) if n % 3)
+
+
+def test_the_run_page_s_moving_averages_are_the_report_s_curves_for_one_run():
+    """charts.moving_curves is the plain form of truss_des.report.figures.curves for a single run."""
+    import random
+
+    import pandas as pd
+
+    from truss_des.report.figures import curves
+
+    chance = random.Random(7)
+    rows = [(n, chance.choice(["complete", "deadlock", "deadlock", "step_cap"]), chance.randint(30, 90), None)
+            for n in range(1, 301)]
+    for window in (1, 5, 25):
+        numbers, steps_ma, rate_ma = charts.moving_curves(rows, window)
+        frame = pd.DataFrame([r[:3] for r in rows], columns=["number", "outcome", "steps"]).assign(run_id=1)
+        report = curves(pd.DataFrame([{"id": 1, "method": "e", "hosv": 5}]), frame, window)
+        assert numbers == report["number"].tolist()
+        assert [None if math.isnan(v) else v for v in report["steps_ma"]] == pytest.approx(steps_ma)
+        assert report["deadlock_rate_ma"].tolist() == pytest.approx(rate_ma)

@@ -16,7 +16,7 @@ from typing import Any
 
 import pandas as pd
 
-from truss_des.report.figures import COLORS, CROSS_COLOR, curves
+from truss_des.report.figures import COLORS, CROSS_COLOR
 from truss_des.vocabulary import ACTION_LABELS, DEADLOCK_KINDS, KIND_TITLES, METHODS, Outcome
 
 ACTION_COLOURS = {0: "#9e9e9e", 1: "#1f77b4", 2: "#2ca02c", 3: "#ff7f0e"}  # as truss_des.audit.plot
@@ -46,22 +46,38 @@ def _figure(data: list[dict[str, Any]], layout: Mapping[str, Any]) -> dict[str, 
 
 # -- one run ---------------------------------------------------------------------------------------
 
+def moving_curves(iterations: Sequence[tuple], window: int = CURVE_WINDOW) -> tuple[list, list, list]:
+    """(iteration numbers, steps moving average, deadlock-rate moving average) of one run: the report's
+    :func:`~truss_des.report.figures.curves` for a single run (a trailing window of ``window`` iterations,
+    steps averaged over the completed iterations in it, None where it has none), in plain Python, because
+    building pandas frames costs more than the whole page (tests/test_ui_queries.py checks they agree)."""
+    numbers, steps_ma, rate_ma = [], [], []
+    done: list[float | None] = []
+    deadlocked: list[float] = []
+    for number, outcome, steps, *_ in iterations:
+        numbers.append(int(number))
+        done.append(float(steps) if outcome == Outcome.COMPLETE.value else None)
+        deadlocked.append(1.0 if outcome == Outcome.DEADLOCK.value else 0.0)
+        recent = [v for v in done[-window:] if v is not None]
+        steps_ma.append(sum(recent) / len(recent) if recent else None)
+        rates = deadlocked[-window:]
+        rate_ma.append(sum(rates) / len(rates))
+    return numbers, steps_ma, rate_ma
+
+
 def learning_curve(run: Mapping[str, Any], iterations: Sequence[tuple], window: int = CURVE_WINDOW) -> dict:
     """Steps of the completed iterations (dots and their moving average) and the deadlock rate (moving
     average, right axis), per iteration: the report's learning curve for this one run."""
-    frame = pd.DataFrame([row[:4] for row in iterations], columns=["number", "outcome", "steps", "deadlock_kind"])
-    frame = frame.assign(run_id=int(run["id"]))
-    runs = pd.DataFrame([{"id": int(run["id"]), "method": run["method"], "hosv": int(run["hosv"])}])
-    data = curves(runs, frame, window) if len(frame) else pd.DataFrame(columns=["number", "steps_ma",
-                                                                              "deadlock_rate_ma"])
-    done = frame[frame["outcome"] == Outcome.COMPLETE.value]
+    del run  # one run's curve depends on its iterations only
+    numbers, steps_ma, rate_ma = moving_curves(iterations, window)
+    done = [(int(row[0]), int(row[2])) for row in iterations if row[1] == Outcome.COMPLETE.value]
     traces = [
         {"type": "scatter", "mode": "markers", "name": "steps (completed iteration)",
-         "x": done["number"].tolist(), "y": done["steps"].tolist(), "marker": {"size": 4, "color": "#4c72b0"}},
+         "x": [n for n, _ in done], "y": [v for _, v in done], "marker": {"size": 4, "color": "#4c72b0"}},
         {"type": "scatter", "mode": "lines", "name": f"steps, moving average of {window}",
-         "x": data["number"].tolist(), "y": data["steps_ma"].tolist(), "line": {"color": "#1b3f7a"}},
+         "x": numbers, "y": steps_ma, "line": {"color": "#1b3f7a"}},
         {"type": "scatter", "mode": "lines", "name": f"deadlock rate, moving average of {window}", "yaxis": "y2",
-         "x": data["number"].tolist(), "y": data["deadlock_rate_ma"].tolist(), "line": {"color": "#c44e52"}},
+         "x": numbers, "y": rate_ma, "line": {"color": "#c44e52"}},
     ]
     layout = {"title": {"text": "Learning curve"}, "xaxis": {"title": {"text": "iteration"}},
               "yaxis": {"title": {"text": "steps"}, "rangemode": "tozero"},

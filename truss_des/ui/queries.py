@@ -215,20 +215,19 @@ def runs_page(conn: Connection, filters: RunFilters) -> RunPage:
         ordering.append(RUNS.c.id.desc() if filters.order == "desc" else RUNS.c.id.asc())
     if conn.dialect.name == "postgresql":  # NULLs sort as in SQLite: first ascending, last descending
         ordering[0] = ordering[0].nulls_last() if filters.order == "desc" else ordering[0].nulls_first()
+    # two steps: the page's ids (a sort of narrow rows: a run's row is wide, its configuration is JSON),
+    # then those rows by primary key
+    ids = list(conn.scalars(select(RUNS.c.id).where(*conditions).order_by(*ordering)
+                            .limit(filters.per).offset((page - 1) * filters.per)))
     shown = [RUNS.c[name] for name, _ in RUN_COLUMNS]
-    query = (select(*shown).where(*conditions).order_by(*ordering)
-             .limit(filters.per).offset((page - 1) * filters.per))
-    rows = [dict(row._mapping) for row in conn.execute(query)]
+    found = {row.id: dict(row._mapping) for row in conn.execute(select(*shown).where(RUNS.c.id.in_(ids)))}
+    rows = [found[i] for i in ids]
     return RunPage(rows=rows, total=int(total), page=page, pages=pages, filters=filters,
                    sweep_names=sweep_names(conn))
 
 
 def sweep_names(conn: Connection) -> dict[int, str]:
     return {int(i): str(n) for i, n in conn.execute(select(SWEEPS.c.id, SWEEPS.c.name).order_by(SWEEPS.c.id))}
-
-
-def team_sizes(conn: Connection) -> list[int]:
-    return [int(h) for h in conn.scalars(select(RUNS.c.hosv).distinct().order_by(RUNS.c.hosv))]
 
 
 # -- one run ---------------------------------------------------------------------------------------

@@ -102,9 +102,8 @@ def runs(request: Request) -> Response:
         return board.page(request, "error.html", 400, title="bad filter", message=str(exc))
     with board.reading() as conn:
         page = queries.runs_page(conn, filters)
-        sizes = queries.team_sizes(conn)
     return board.page(request, "runs.html", page=page, filters=filters, columns=queries.RUN_COLUMNS,
-                      methods=METHODS, sizes=sizes, statuses=queries.STATUSES, fields=queries.config_fields(),
+                      methods=METHODS, statuses=queries.STATUSES, fields=queries.config_fields(),
                       page_sizes=queries.PAGE_SIZES)
 
 
