@@ -128,7 +128,8 @@ def render_times(port: int, paths: list[str], repeat: int) -> dict[str, list[flo
                 page.goto("about:blank")
                 started = time.perf_counter()
                 page.goto(f"http://127.0.0.1:{port}{path}")
-                page.wait_for_function("document.body.dataset.figures !== undefined", timeout=60_000)
+                while page.evaluate("document.body.dataset.figures") is None:  # polled: the CSP forbids eval
+                    time.sleep(0.005)
                 if attempt:  # the first load fills the browser's cache of Plotly's script
                     found[path].append(time.perf_counter() - started)
         context.close()

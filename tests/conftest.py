@@ -131,6 +131,7 @@ FAST: dict[str, frozenset[str] | None] = {
     "test_audit_kinds.py": None,
     "test_audit_strengths.py": None,
     "test_audit_cli.py": None,
+    "test_ui_queries.py": None,  # the dashboard's pure parts (no database, no server)
     "test_report_claims.py": None,
     "test_report_output.py": frozenset({
         "test_report_writes_every_file",

@@ -136,3 +136,17 @@ def browser_context(playwright, viewport: dict | None = None) -> Iterator:
     finally:
         context.close()
         shutil.rmtree(profile, ignore_errors=True)
+
+
+def wait_for_figures(tab, timeout: float = 60.0) -> str:
+    """Wait until the page's script has drawn its charts (it sets ``data-figures`` on ``<body>``); polled
+    from Python, because Playwright's ``wait_for_function`` evaluates a string in the page, which the
+    dashboard's Content-Security-Policy (no ``eval``) refuses."""
+    deadline = time.monotonic() + timeout
+    while True:
+        found = tab.evaluate("document.body.dataset.figures")
+        if found is not None:
+            return found
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{tab.url}: the charts were not drawn within {timeout:g} s")
+        time.sleep(0.05)

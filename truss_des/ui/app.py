@@ -53,8 +53,11 @@ SECURITY_HEADERS = {
     "x-content-type-options": "nosniff",
     "referrer-policy": "no-referrer",
     "x-frame-options": "DENY",
-    "cache-control": "no-store",
 }
+# pages show a database that may still be growing: never cached; the static files (Plotly's 4.8 MB
+# included) are the installed package's: cached, so that each page does not load and parse Plotly again
+PAGE_CACHE = "no-store"
+STATIC_CACHE = "public, max-age=86400"
 
 
 def plotly_js() -> Path:
@@ -81,7 +84,8 @@ class SecurityHeaders:
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))
                 present = {name.lower() for name, _ in headers}
-                for name, value in SECURITY_HEADERS.items():
+                cache = STATIC_CACHE if scope["path"].startswith("/static/") else PAGE_CACHE
+                for name, value in (*SECURITY_HEADERS.items(), ("cache-control", cache)):
                     if name.encode() not in present:
                         headers.append((name.encode(), value.encode()))
                 message = {**message, "headers": headers}
