@@ -82,7 +82,8 @@ def learning_curve(run: Mapping[str, Any], iterations: Sequence[tuple], window: 
     layout = {"title": {"text": "Learning curve"}, "xaxis": {"title": {"text": "iteration"}},
               "yaxis": {"title": {"text": "steps"}, "rangemode": "tozero"},
               "yaxis2": {"title": {"text": "deadlock rate"}, "overlaying": "y", "side": "right",
-                         "range": [-0.02, 1.02]}, "height": 380}
+                         "range": [-0.02, 1.02]}, "height": 380,
+              "margin": {"l": 60, "r": 60, "t": 40, "b": 50}, "legend": {"orientation": "h", "y": -0.25}}
     return _figure(traces, layout)
 
 
@@ -104,7 +105,8 @@ def deadlock_kinds(iterations: Sequence[tuple]) -> dict:
                "offset": 0, "marker": {"color": KIND_COLOURS[kind]}}
               for kind in DEADLOCK_KINDS if counts[kind]]
     label = "iteration" if width == 1 else f"iteration (bins of {width})"
-    layout = {"title": {"text": "Deadlock kinds over time"}, "barmode": "stack", "height": 320,
+    layout = {"title": {"text": "Deadlock kinds over time"}, "barmode": "stack", "height": 340,
+              "legend": {"orientation": "h", "y": -0.3},
               "xaxis": {"title": {"text": label}}, "yaxis": {"title": {"text": "deadlocked iterations"}}}
     return _figure(traces, layout)
 

@@ -3,6 +3,11 @@
 // data-target. No inline script exists on any page (the Content-Security-Policy forbids it).
 "use strict";
 
+function fit(target, spec) {
+  // the chart's box takes the figure's height, so that a tall chart does not spill over what follows
+  if (spec.layout && spec.layout.height) target.style.height = `${spec.layout.height}px`;
+}
+
 function drawFigures() {
   const specs = document.querySelectorAll("script.figure-spec");
   const drawn = [];
@@ -10,6 +15,7 @@ function drawFigures() {
     const target = document.getElementById(element.dataset.target);
     if (!target) continue;
     const spec = JSON.parse(element.textContent);
+    fit(target, spec);
     drawn.push(Plotly.newPlot(target, spec.data, spec.layout,
                               {responsive: true, displaylogo: false}));
   }
@@ -23,6 +29,7 @@ function drawFigures() {
       })
       .then(spec => {
         target.textContent = "";
+        fit(target, spec);
         return Plotly.newPlot(target, spec.data, spec.layout, {responsive: true, displaylogo: false});
       })
       .catch(error => {
