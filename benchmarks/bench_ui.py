@@ -154,6 +154,11 @@ def main() -> None:
     }
     server = Server(database)
     try:
+        path = f"/run/{run_id}/strengths.json"  # the run page's fourth chart, asked for by the page's script
+        cold = fetch(server.port, path)
+        warm = sorted(fetch(server.port, path)[1] * 1000 for _ in range(options.repeat))
+        print(f"strengths chart of the {ITERATIONS}-iteration run: {path}\n  computed (first request) "
+              f"{cold[1] * 1000:7.1f} ms, then from memory {statistics.median(warm):7.1f} ms, {cold[2] / 1024:.0f} KiB")
         for label, path in pages.items():
             fetch(server.port, path)  # warm: imports, first connection
             samples = [fetch(server.port, path) for _ in range(options.repeat)]

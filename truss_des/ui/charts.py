@@ -40,8 +40,10 @@ def clean(value: Any) -> Any:
     return value
 
 
-def _figure(data: list[dict[str, Any]], layout: Mapping[str, Any]) -> dict[str, Any]:
-    return clean({"data": data, "layout": {**BASE_LAYOUT, **layout}})
+def _figure(data: list[dict[str, Any]], layout: Mapping[str, Any], *, from_pandas: bool = False) -> dict[str, Any]:
+    """A figure; values that come from pandas (NaN, numpy numbers) are cleaned, the others are plain already."""
+    figure = {"data": data, "layout": {**BASE_LAYOUT, **layout}}
+    return clean(figure) if from_pandas else figure
 
 
 # -- one run ---------------------------------------------------------------------------------------
@@ -51,17 +53,27 @@ def moving_curves(iterations: Sequence[tuple], window: int = CURVE_WINDOW) -> tu
     :func:`~truss_des.report.figures.curves` for a single run (a trailing window of ``window`` iterations,
     steps averaged over the completed iterations in it, None where it has none), in plain Python, because
     building pandas frames costs more than the whole page (tests/test_ui_queries.py checks they agree)."""
-    numbers, steps_ma, rate_ma = [], [], []
+    numbers: list[int] = []
+    steps_ma: list[float | None] = []
+    rate_ma: list[float] = []
     done: list[float | None] = []
     deadlocked: list[float] = []
-    for number, outcome, steps, *_ in iterations:
+    steps_sum = rate_sum = 0.0
+    steps_count = 0
+    for k, (number, outcome, steps, *_) in enumerate(iterations):  # running sums over the trailing window
         numbers.append(int(number))
         done.append(float(steps) if outcome == Outcome.COMPLETE.value else None)
         deadlocked.append(1.0 if outcome == Outcome.DEADLOCK.value else 0.0)
-        recent = [v for v in done[-window:] if v is not None]
-        steps_ma.append(sum(recent) / len(recent) if recent else None)
-        rates = deadlocked[-window:]
-        rate_ma.append(sum(rates) / len(rates))
+        if done[k] is not None:
+            steps_sum, steps_count = steps_sum + done[k], steps_count + 1
+        rate_sum += deadlocked[k]
+        if k >= window:
+            leaving = done[k - window]
+            if leaving is not None:
+                steps_sum, steps_count = steps_sum - leaving, steps_count - 1
+            rate_sum -= deadlocked[k - window]
+        steps_ma.append(steps_sum / steps_count if steps_count else None)
+        rate_ma.append(rate_sum / min(k + 1, window))
     return numbers, steps_ma, rate_ma
 
 
@@ -254,7 +266,7 @@ def fig9(table: pd.DataFrame) -> dict:
               "xaxis2": {"title": {"text": "number of HOSVs"}, "type": "category"},
               "yaxis": {"title": {"text": "(i) steps after learning"}, "rangemode": "tozero"},
               "yaxis2": {"title": {"text": "(ii) iterations until learning"}, "rangemode": "tozero"}}
-    return _figure(traces, layout)
+    return _figure(traces, layout, from_pandas=True)
 
 
 def compare_curves(runs: Sequence[Mapping[str, Any]], iterations: Sequence[tuple],
