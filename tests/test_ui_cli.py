@@ -113,6 +113,9 @@ def test_the_dashboard_reads_postgresql_too(tmp_path, pg_url):  # noqa: F811
         assert re.findall(r'<tr data-run="(\d+)">', client.get("/runs?converged=no&sort=seed&order=desc&hosv=3").text) \
             == ["2", "1"]
         assert client.get("/run/3").status_code == 200
+        strengths = client.get("/run/3/strengths.json").json()["data"]
+        assert strengths and all(len(t["y"]) == 8 for t in strengths)
+        assert "<td class=\"num\">4</td>" in client.get("/sweeps").text
         audit = client.get(f"/run/{RUN_DEADLOCK}/iteration/2")
         assert audit.status_code == 200 and "verdict: (c)" in audit.text
         assert client.get(f"/run/{RUN_DEADLOCK}/iteration/2/audit.json").json()["timeline"][SCENARIO_C.hosv - 1]

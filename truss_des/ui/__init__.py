@@ -6,8 +6,8 @@ loopback interface. Everything it shows comes from the library's own code: the a
 (:mod:`truss_des.audit`), the report's summary, claims and curves (:mod:`truss_des.report`) and the
 query guard (:mod:`truss_des.db.query`); this package only reads rows and lays them out.
 
-It is read-only by construction: every connection is :meth:`Database.connect(read_only=True)
-<truss_des.db.database.Database.connect>` and no route accepts anything but GET. Modules:
+It is read-only by construction: every connection comes from :func:`truss_des.db.database.reading` (the database
+opened read-only, at this version's schema) and no route accepts anything but GET. Modules:
 :mod:`~truss_des.ui.queries` (the SQL the pages need), :mod:`~truss_des.ui.charts` (Plotly figure
 specifications as plain data), :mod:`~truss_des.ui.routes` (one function per page),
 :mod:`~truss_des.ui.app` (the Starlette application and the server). The web stack is the optional

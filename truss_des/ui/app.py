@@ -2,8 +2,8 @@
 
 Security is by construction rather than by care in each page:
 
-* read-only: every page reads through :meth:`Database.connect(read_only=True)
-  <truss_des.db.database.Database.connect>`, the SQL box through the query guard of ``truss-des query``
+* read-only: every page reads through :func:`truss_des.db.database.reading` (the database's
+  read-only connection), the SQL box through the query guard of ``truss-des query``
   (:func:`truss_des.db.query.run_query`), and every route answers GET (and HEAD) only;
 * escaped: templates are rendered by Jinja2 with autoescaping on for every template, figures travel as
   JSON inside ``<script type="application/json">`` (``<``, ``>`` and ``&`` escaped by ``tojson``), and

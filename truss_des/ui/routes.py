@@ -23,7 +23,7 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse, RedirectResponse, Response
 from starlette.templating import Jinja2Templates
 
-from truss_des.db.database import Database
+from truss_des.db.database import Database, reading
 from truss_des.ui import charts, queries
 from truss_des.vocabulary import DEADLOCK_KINDS, METHODS, OUTCOMES, Outcome
 
@@ -73,7 +73,9 @@ class Dashboard:
 
     @contextlib.contextmanager
     def reading(self) -> Iterator[Connection]:
-        with self.database.connect(read_only=True, must_exist=True, doing="reading") as connection:
+        """A read-only connection for one request (:func:`truss_des.db.database.reading`: an existing
+        database, at this version's schema, opened read-only)."""
+        with reading(self.database) as connection:
             yield connection
 
     def page(self, request: Request, name: str, status: int = 200, **context: Any) -> Response:
