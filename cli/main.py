@@ -13,6 +13,7 @@ from truss_des.cli import run as run_command
 from truss_des.cli import runs as runs_command
 from truss_des.cli import sweep as sweep_command
 from truss_des.cli.usage import Group
+from truss_des.cli import ui as ui_command
 
 app = typer.Typer(
     name="truss-des",
@@ -48,6 +49,7 @@ app.command("sweep")(sweep_command.sweep)
 app.command("audit")(audit_command.audit)
 app.command("report")(report_command.report)
 app.command("runs")(runs_command.runs)
+app.command("ui")(ui_command.ui)
 
 
 def main() -> None:  # pragma: no cover - console entry
