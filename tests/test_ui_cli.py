@@ -74,8 +74,8 @@ def test_sigterm_stops_it_cleanly_too(ui_db):  # noqa: F811
     (["--db", "missing.db"], 3, "no database at missing.db"),
     (["--db", "notes.txt"], 3, "notes.txt is not a SQLite database"),
     (["--db", "empty.db"], 3, "holds no truss-des runs yet"),
-    (["--db", "stored.db", "--port", "70000"], 2, "Invalid value for '--port'"),
-    (["--db", "stored.db", "--port", "-1"], 2, "Invalid value for '--port'"),
+    (["--db", "stored.db", "--port", "70000"], 2, "--port: must be less than or equal to 65535"),
+    (["--db", "stored.db", "--port", "-1"], 2, "--port: must be greater than or equal to 0"),
     (["--db", "stored.db", "--host", ""], 2, "--host is empty"),
     (["--db", "stored.db", "--host", "no-such-host.invalid"], 2, "cannot listen on no-such-host.invalid:0"),
 ])
