@@ -4,7 +4,7 @@ The database holds real runs stored by the real code: a scripted deadlock of kin
 (run 1, two iterations: the Gantt must show 3 lanes), a scripted team that completes (run 2), a tiny
 sweep made with ``truss-des sweep`` whose name is an injected ``<script>`` (runs 3-6), a
 ``truss-des run`` whose rule set is a file under a directory named ``<script>...`` (run 7), and the
-same run stored at ``--trace outcomes`` (run 8: no fired rules, no deadlock rows).
+same run stored again (`--again`) at ``--trace outcomes`` (run 8: no fired rules, no deadlock rows).
 
 The browser is Debian's ``chromium`` driven by Playwright's Python package (never Playwright's own
 browser download). Without it the browser tests FAIL with the command that installs it, so CI can
@@ -57,7 +57,7 @@ def build_database(target, workdir: Path) -> None:
     try:
         for trace in ("full", "outcomes"):
             invoke("run", "--method", "e", "--hosv", "5", "--seed", "4", "--set", f"rules.rule_set={RULE_PATH}",
-                   "--set", "convergence.max_iterations=12", "--trace", trace, "--quiet", "--db", str(target))
+                   "--set", "convergence.max_iterations=12", "--trace", trace, "--again", "--quiet", "--db", str(target))
     finally:
         os.chdir(here)
 
