@@ -5,11 +5,13 @@ written for people reading it: plural table names, lower-case column names that 
 SQLite or PostgreSQL, every constraint named by one naming convention (so migrations can refer to
 them on both backends), and codes that follow the paper (actions 0-3, locations 0-3).
 
-``fired_rules`` is the big table (one row per rule firing, millions per sweep). Its rows are kept
-narrow on purpose: small integers and three doubles, no text. Its primary key
-``(run_id, iteration, hosv, order_i)`` is also the index that fetches one iteration's trace; on
-SQLite the table is ``WITHOUT ROWID`` so rows are stored clustered by that key, with no second
-b-tree to maintain on every insert.
+``fired_rules`` is the big relation (one row per rule firing, millions per sweep). Since revision
+0007 it is a view over ``fired_compact``, which stores two firings a row as a few small integers
+(:mod:`truss_des.db.compact`, ~14 bytes a firing on SQLite instead of ~43), with the strengths exactly
+in per-run dictionaries (``strength_values``, ``delta_values``). The compact table's primary key
+``(run_id, iteration, code1)`` is also the index that fetches one iteration's trace; on SQLite the
+tables are ``WITHOUT ROWID`` so rows are stored clustered by that key, with no second b-tree to
+maintain on every insert.
 
 No simulation code lives here and nothing here imports the simulation: the mapping from the
 simulation's records to rows is in :mod:`truss_des.db.writer`.
@@ -156,10 +158,46 @@ class Iteration(Base):
     deadlock_subkind: Mapped[str | None] = mapped_column(String(16))
 
 
-class FiredRule(Base):
-    """One rule firing of one HOSV, with the strength update it received at the iteration's end."""
+class ViewBase(DeclarativeBase):
+    """Declarative base of the views that stand where tables once did: queried like tables, never created
+    from the models (the migrations create them), so they are kept out of :class:`Base`'s metadata."""
+
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+
+
+class FiredRule(ViewBase):
+    """One rule firing of one HOSV, with the strength update it received at the iteration's end.
+
+    A view since revision 0007 (:mod:`truss_des.db.compact`): the rows are stored as codes in
+    ``fired_compact`` (two firings a row) and, the rare firing a code cannot hold, in
+    ``fired_rules_wide``; the view decodes them into these sixteen columns, the table's of before."""
 
     __tablename__ = "fired_rules"
+
+    run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
+    hosv: Mapped[int] = mapped_column(SmallInteger, primary_key=True)
+    order_i: Mapped[int] = mapped_column(Integer, primary_key=True)
+    sim_time: Mapped[int] = mapped_column(Integer)
+    previous_action: Mapped[int] = mapped_column(SmallInteger)
+    location: Mapped[int] = mapped_column(SmallInteger)
+    beams_remain: Mapped[int] = mapped_column(SmallInteger)
+    connected: Mapped[int] = mapped_column(SmallInteger)
+    rule_id: Mapped[int | None] = mapped_column(Integer)
+    action: Mapped[int] = mapped_column(SmallInteger)
+    performed: Mapped[bool] = mapped_column(Boolean)
+    position: Mapped[int] = mapped_column(Integer)
+    strength_before: Mapped[float] = mapped_column(Double)
+    delta: Mapped[float] = mapped_column(Double)
+    strength_after: Mapped[float] = mapped_column(Double)
+
+
+class FiredRuleWide(Base):
+    """A firing the compact codes cannot hold (a value outside a code's bit range), stored as it is.
+
+    The table ``fired_rules`` was up to revision 0006, under another name; empty in default runs."""
+
+    __tablename__ = "fired_rules_wide"
     __table_args__ = (
         ForeignKeyConstraint(
             ["run_id", "iteration"], ["iterations.run_id", "iterations.number"], ondelete="CASCADE"
@@ -183,6 +221,51 @@ class FiredRule(Base):
     strength_before: Mapped[float] = mapped_column(Double)
     delta: Mapped[float] = mapped_column(Double)
     strength_after: Mapped[float] = mapped_column(Double)
+
+
+class FiredCompact(Base):
+    """Up to two firings of one HOSV (``order_i`` and ``order_i + 1``) as codes (:mod:`truss_des.db.compact`).
+
+    ``code1`` holds the first firing, its HOSV and order (unique in the iteration: the key); ``code2``
+    the next firing, NULL when the row holds one; ``before1``/``before2`` their ``strength_before`` as
+    ids in the run's ``strength_values``. ``WITHOUT ROWID`` on SQLite: the rows are the key's b-tree."""
+
+    __tablename__ = "fired_compact"
+    __table_args__ = (
+        ForeignKeyConstraint(
+            ["run_id", "iteration"], ["iterations.run_id", "iterations.number"], ondelete="CASCADE"
+        ),
+        {"sqlite_with_rowid": False},
+    )
+
+    run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
+    code1: Mapped[int] = mapped_column(BigInteger, primary_key=True)
+    before1: Mapped[int] = mapped_column(Integer)
+    code2: Mapped[int | None] = mapped_column(BigInteger)
+    before2: Mapped[int | None] = mapped_column(Integer)
+
+
+class StrengthValue(Base):
+    """One distinct ``strength_before`` of a run's trace, stored exactly; ids 0 and 1 (0.0, 1.0) are implied."""
+
+    __tablename__ = "strength_values"
+    __table_args__ = ({"sqlite_with_rowid": False},)
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
+    value: Mapped[float] = mapped_column(Double)
+
+
+class DeltaValue(Base):
+    """One distinct ``delta`` of a run's trace, stored exactly; ids 0 and 1 (0.0, 1.0) are implied."""
+
+    __tablename__ = "delta_values"
+    __table_args__ = ({"sqlite_with_rowid": False},)
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
+    value: Mapped[float] = mapped_column(Double)
 
 
 class Deadlock(Base):
@@ -244,5 +327,7 @@ class RuleStrength(Base):
     final_strength: Mapped[float] = mapped_column(Double)
 
 
-TABLES = [Sweep.__table__, Run.__table__, Iteration.__table__, FiredRule.__table__, Deadlock.__table__,
-          DeadlockWait.__table__, RuleStrength.__table__]
+TABLES = [Sweep.__table__, Run.__table__, Iteration.__table__, FiredCompact.__table__, FiredRuleWide.__table__,
+          StrengthValue.__table__, DeltaValue.__table__, Deadlock.__table__, DeadlockWait.__table__,
+          RuleStrength.__table__]
+VIEWS = [FiredRule.__table__]  # queried like tables; created by the migrations

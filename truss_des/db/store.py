@@ -40,10 +40,13 @@ from truss_des.db.models import (
     RUN_STATUSES,
     Deadlock,
     DeadlockWait,
-    FiredRule,
+    DeltaValue,
+    FiredCompact,
+    FiredRuleWide,
     Iteration,
     Run,
     RuleStrength,
+    StrengthValue,
     Sweep,
 )
 from truss_des.db.writer import TraceWriter
@@ -314,7 +317,8 @@ class RunStore:
 
 def delete_run(conn: Connection, run_id: int) -> None:
     """Remove a run and every row that belongs to it, children first (no reliance on cascades)."""
-    for model in (DeadlockWait, Deadlock, FiredRule, Iteration, RuleStrength):
+    for model in (DeadlockWait, Deadlock, FiredCompact, FiredRuleWide, StrengthValue, DeltaValue, Iteration,
+                  RuleStrength):
         conn.execute(delete(model).where(model.run_id == run_id))
     conn.execute(delete(Run).where(Run.id == run_id))
 

@@ -17,6 +17,13 @@ an entry: at ``iterations`` an entry carries no fired-rule columns, at ``outcome
 rows either. What a level leaves out is never built, never pickled to a background writer and never
 written, so a lower level saves time as well as space; :func:`write_entries` writes whatever an entry
 holds and needs to know no level.
+
+Fired rules are stored compact (:mod:`truss_des.db.compact`): :func:`write_entries` encodes a batch's
+columns with numpy into ``fired_compact`` rows (two firings a row) plus the run's new dictionary values,
+and the rare firing no code can hold into ``fired_rules_wide``. The run's dictionaries are kept on the
+connection between batches (:func:`run_values`), checked against the database once a batch, so a
+rolled-back batch, a replay that adds iterations to a stored run, or another writer is never trusted
+from memory.
 """
 
 from __future__ import annotations
@@ -25,14 +32,24 @@ import time
 from itertools import chain, repeat
 from typing import Any
 
-from sqlalchemy import Connection, insert
+from sqlalchemy import Connection, insert, select, text
 
-from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration
+from truss_des.db import compact
+from truss_des.db.models import (
+    Deadlock,
+    DeadlockWait,
+    DeltaValue,
+    FiredCompact,
+    FiredRuleWide,
+    Iteration,
+    StrengthValue,
+)
 from truss_des.sim import records
 from truss_des.sim.records import IterationRecord
 from truss_des.trace import DEFAULT_TRACE, check_trace, keeps_deadlocks, keeps_fired_rules
 
 FIRED_COLUMNS = ("run_id", "iteration", *records.FIRED_COLUMNS)  # the key, then the trace's columns in FiredRule order
+assert FIRED_COLUMNS == compact.WIDE_COLUMNS  # the view's columns, and fired_rules_wide's
 ITERATION_COLUMNS = ("run_id", "number", "outcome", "steps", "fired_count", "deadlock_kind", "beams_placed",
                      "vertices_connected", "simpy_events", "deadlock_subkind")
 DEADLOCK_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason", "subkind")
@@ -57,7 +74,8 @@ def iteration_row(run_id: int, record: IterationRecord) -> tuple:
 
 
 def fired_rows(run_id: int, record: IterationRecord) -> list[tuple]:
-    """The iteration's fired-rule rows: the key, then the trace's columns (in the table's order)."""
+    """The iteration's fired-rule rows as the view ``fired_rules`` shows them: the key, then the trace's
+    columns (in the view's order)."""
     return rows_of(run_id, record.number, record.fired_columns)
 
 
@@ -156,15 +174,50 @@ def write_entries(connection: Connection,
     if not entries:
         return 0
     iterations = [entry[0] for entry in entries]
-    fired = list(chain.from_iterable(rows_of(row[0], row[1], columns) for row, columns, _, _ in entries
-                                     if columns))  # an entry of a level without fired rules holds NO_FIRED
     heads = list(chain.from_iterable(entry[2] for entry in entries))
     waits = list(chain.from_iterable(entry[3] for entry in entries))
     bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations, rows_per_statement=1)
-    bulk_insert(connection, FiredRule.__tablename__, FIRED_COLUMNS, fired)
+    fired = 0
+    for run_id, blocks in _fired_by_run(entries).items():
+        encoded = compact.encode(run_id, blocks, run_values(connection, run_id))
+        bulk_insert(connection, StrengthValue.__tablename__, compact.VALUE_COLUMNS, encoded.strengths)
+        bulk_insert(connection, DeltaValue.__tablename__, compact.VALUE_COLUMNS, encoded.deltas)
+        bulk_insert(connection, FiredCompact.__tablename__, compact.COMPACT_COLUMNS, encoded.compact)
+        bulk_insert(connection, FiredRuleWide.__tablename__, FIRED_COLUMNS, encoded.wide)
+        fired += sum(len(columns[0]) for _, columns in blocks)
     bulk_insert(connection, Deadlock.__tablename__, DEADLOCK_COLUMNS, heads, rows_per_statement=1)
     bulk_insert(connection, DeadlockWait.__tablename__, WAIT_COLUMNS, waits, rows_per_statement=1)
-    return len(fired)
+    return fired
+
+
+def _fired_by_run(entries: list[tuple]) -> dict[int, list[tuple[int, tuple[tuple, ...]]]]:
+    """(iteration number, fired columns) of every entry that holds fired rules, by run."""
+    runs: dict[int, list[tuple[int, tuple[tuple, ...]]]] = {}
+    for row, columns, _, _ in entries:
+        if columns and columns[0]:  # an entry of a level without fired rules holds NO_FIRED
+            runs.setdefault(row[0], []).append((row[1], columns))
+    return runs
+
+
+def run_values(connection: Connection, run_id: int) -> compact.RunValues:
+    """The run's strength and delta dictionaries: the connection's copy if the database still holds exactly
+    its values (same largest ids), otherwise read from the database (and kept on the connection)."""
+    cache = connection.info.setdefault("fired_values", {})
+    stored = connection.execute(
+        text("SELECT (SELECT MAX(id) FROM strength_values WHERE run_id = :run), "
+             "(SELECT MAX(id) FROM delta_values WHERE run_id = :run)"), {"run": run_id}).one()
+    sizes = tuple(2 if top is None else top + 1 for top in stored)
+    values = cache.get(run_id)
+    if values is not None and (values.strengths.size, values.deltas.size) == sizes:
+        return values
+    values = compact.RunValues()
+    for table, dictionary in ((StrengthValue, values.strengths), (DeltaValue, values.deltas)):
+        for ident, value in connection.execute(select(table.id, table.value).where(table.run_id == run_id)):
+            dictionary.add_stored(ident, value)
+    if len(cache) > 64:  # a long-lived connection that wrote many runs: keep the recent ones
+        cache.clear()
+    cache[run_id] = values
+    return values
 
 
 def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], rows: list[tuple],

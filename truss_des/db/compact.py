@@ -1,0 +1,246 @@
+"""The compact fired-rule trace: how one firing becomes a few small integers, and back in SQL.
+
+A default run fires ~300 000 rules; at 16 columns and ~43 bytes a row the trace was nearly all of a
+database. Most of a row is predictable, so it is stored as codes instead (schema revision 0007):
+
+* **Two firings per row.** A row of ``fired_compact`` holds one HOSV's firing ``order_i`` and, when it
+  has one, its next firing ``order_i + 1`` — a row's fixed costs (its key, its record header, its cell
+  in the b-tree page) are paid once for two firings.
+* **One integer per firing** (:func:`firing_code`): the local state's four fields (the state index of
+  :func:`truss_des.sim.rules.state_index`), the action, ``performed``, the position, ``rule_id + 1`` (0
+  for none), the id of ``delta`` in the run's dictionary, how ``strength_after`` follows from the
+  others (:data:`AFTER_KINDS`) and, in the top bits, ``sim_time - (order_i - 1)`` (0 whenever rules
+  fire every step). The first firing's code also carries ``hosv`` and ``order_i`` in its low 16 bits,
+  which makes it unique in its iteration: the key is ``(run_id, iteration, code1)``.
+* **Strengths exactly, as small ids.** Each run has two dictionaries of the distinct doubles it used,
+  ``strength_values`` (for ``strength_before``) and ``delta_values``, with ids 0 and 1 standing for 0.0
+  and 1.0 (the saturated strengths of ~3/4 of all rows, and the completion reward) without being
+  stored. Values are matched by their bits, so every double comes back exactly (-0.0 included).
+  ``strength_after`` is stored as one of four kinds: ``before + delta`` (computed by the view with the
+  same IEEE addition the simulation did), unchanged, 1.0, or 0.0.
+* **Anything else is stored as it was.** A firing a code cannot hold (a field outside its bit range,
+  an after-strength of none of the four kinds, e.g. a first clip to a floor above 0) is a row of
+  ``fired_rules_wide``, which has today's sixteen columns.
+
+The view ``fired_rules`` (:func:`view_sql`) decodes all of it with ``>>`` and ``&`` and two indexed
+dictionary look-ups, with today's column names, types and values, so every query written against the
+old table runs unchanged; a filter on ``run_id`` and ``iteration`` reaches the key of both tables.
+
+The encoder works on whole columns with numpy (:func:`encode`): the writer must stay close to the
+speed of a plain ``executemany`` of the rows it writes, and a Python loop per firing would not. The
+decoder is SQL only, so the schema needs nothing but the database to be read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import chain
+
+import numpy as np
+
+# -- the layout of a code, low bit first ------------------------------------------------------------
+KIND_SHIFT, KIND_BITS = 0, 2
+DELTA_SHIFT, DELTA_BITS = 2, 7
+RULE_SHIFT, RULE_BITS = 9, 8  # rule_id + 1; 0 = no rule matched
+POSITION_SHIFT, POSITION_BITS = 17, 5
+PERFORMED_SHIFT = 22
+ACTION_SHIFT = 23
+CONNECTED_SHIFT, BEAMS_SHIFT, LOCATION_SHIFT, PREVIOUS_SHIFT = 25, 26, 27, 29
+GAP_SHIFT = 31  # sim_time - (order_i - 1), signed, the code's top bits
+GAP_LIMIT = 1 << 15  # |gap| below this, so that a first code (code << 16) fits a signed 64-bit integer
+# the first firing of a row: code << KEY_BITS | hosv << ORDER_BITS | order_i
+ORDER_BITS, HOSV_BITS = 10, 6
+KEY_BITS = ORDER_BITS + HOSV_BITS
+
+AFTER_SUM, AFTER_SAME, AFTER_ONE, AFTER_ZERO = 0, 1, 2, 3
+AFTER_KINDS = {AFTER_SUM: "strength_before + delta", AFTER_SAME: "strength_before", AFTER_ONE: "1.0",
+               AFTER_ZERO: "0.0"}
+
+# the values the ids 0 and 1 stand for in both dictionaries (never stored as rows)
+FIXED_VALUES = (0.0, 1.0)
+_ZERO_BITS, _ONE_BITS = 0, int(np.array(1.0).view(np.int64))
+
+COMPACT_TABLE, WIDE_TABLE = "fired_compact", "fired_rules_wide"
+STRENGTHS_TABLE, DELTAS_TABLE = "strength_values", "delta_values"
+COMPACT_COLUMNS = ("run_id", "iteration", "code1", "before1", "code2", "before2")
+VALUE_COLUMNS = ("run_id", "id", "value")
+
+
+@dataclass
+class Dictionary:
+    """One run's distinct doubles of one kind, by their bits: id -> value, and the ids not yet stored."""
+
+    ids: dict[int, int] = field(default_factory=lambda: {_ZERO_BITS: 0, _ONE_BITS: 1})
+    new: list[tuple[int, float]] = field(default_factory=list)  # (id, value) added since the last write
+
+    @property
+    def size(self) -> int:
+        return len(self.ids)
+
+    def add_stored(self, ident: int, value: float) -> None:
+        self.ids[int(np.array(value, dtype=np.float64).view(np.int64))] = ident
+
+    def ids_of(self, values: np.ndarray) -> np.ndarray:
+        """The id of every value, new values getting the next ids in order of first occurrence."""
+        bits = values.view(np.int64)
+        unique, first, inverse = np.unique(bits, return_index=True, return_inverse=True)
+        known = self.ids
+        found = np.fromiter((known.get(b, -1) for b in unique.tolist()), dtype=np.int64, count=len(unique))
+        missing = np.flatnonzero(found < 0)
+        if len(missing):
+            for k in missing[np.argsort(first[missing], kind="stable")].tolist():
+                ident = len(known)
+                bit = int(unique[k])
+                known[bit] = ident
+                found[k] = ident
+                self.new.append((ident, float(np.array(bit, dtype=np.int64).view(np.float64))))
+        return found[inverse.reshape(-1)]
+
+
+@dataclass
+class RunValues:
+    """The two dictionaries of one run, as the writer holds them between batches."""
+
+    strengths: Dictionary = field(default_factory=Dictionary)
+    deltas: Dictionary = field(default_factory=Dictionary)
+
+
+@dataclass
+class Encoded:
+    """One batch of fired rules as rows of the compact tables."""
+
+    compact: list[tuple]
+    wide: list[tuple]
+    strengths: list[tuple]
+    deltas: list[tuple]
+
+
+def _ints(columns: list[tuple], count: int) -> np.ndarray:
+    return np.fromiter(chain.from_iterable(columns), dtype=np.int64, count=count)
+
+
+def _floats(columns: list[tuple], count: int) -> np.ndarray:
+    return np.fromiter(chain.from_iterable(columns), dtype=np.float64, count=count)
+
+
+def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: RunValues) -> Encoded:
+    """The fired rules of some iterations of one run (``(number, fired_columns)`` each, the trace's
+    columns in :data:`truss_des.sim.records.FIRED_COLUMNS` order) as compact, wide and dictionary rows.
+
+    New dictionary values are added to ``values`` and returned in ``strengths``/``deltas`` (their rows)."""
+    blocks = [(number, columns) for number, columns in blocks if columns and columns[0]]
+    if not blocks:
+        return Encoded([], [], [], [])
+    sizes = [len(columns[0]) for _, columns in blocks]
+    n = sum(sizes)
+    field_of = [[columns[k] for _, columns in blocks] for k in range(14)]
+    hosv, order, time, previous, location, beams, connected = (_ints(field_of[k], n) for k in range(7))
+    rule_raw = np.fromiter(chain.from_iterable(field_of[7]), dtype=np.float64, count=n)  # None -> nan
+    action, performed, position = (_ints(field_of[k], n) for k in (8, 9, 10))
+    before, delta, after = (_floats(field_of[k], n) for k in (11, 12, 13))
+    iteration = np.repeat(np.fromiter((number for number, _ in blocks), dtype=np.int64, count=len(blocks)), sizes)
+
+    no_rule = np.isnan(rule_raw)
+    rule = np.where(no_rule, 0, np.nan_to_num(rule_raw, nan=-1.0).astype(np.int64) + 1)
+    before_id = values.strengths.ids_of(before)
+    delta_id = values.deltas.ids_of(delta)
+    after_bits = after.view(np.int64)
+    kind = np.full(n, -1, dtype=np.int64)
+    # the cheapest kind to decode wins: a constant, then a copy, then the sum
+    kind[after_bits == (before + delta).view(np.int64)] = AFTER_SUM
+    kind[after_bits == before.view(np.int64)] = AFTER_SAME
+    kind[after_bits == _ONE_BITS] = AFTER_ONE
+    kind[after_bits == _ZERO_BITS] = AFTER_ZERO
+    gap = time - (order - 1)
+
+    fits = ((kind >= 0) & (delta_id < (1 << DELTA_BITS)) & (rule >= 0) & (rule < (1 << RULE_BITS))
+            & (position >= 0) & (position < (1 << POSITION_BITS)) & (action >= 0) & (action < 4)
+            & (previous >= 0) & (previous < 4) & (location >= 0) & (location < 4)
+            & ((beams == 0) | (beams == 1)) & ((connected == 0) | (connected == 1))
+            & ((performed == 0) | (performed == 1)) & (np.abs(gap) < GAP_LIMIT)
+            & (hosv >= 0) & (hosv < (1 << HOSV_BITS)) & (order >= 0) & (order < (1 << ORDER_BITS)))
+    code = ((gap << GAP_SHIFT) | (previous << PREVIOUS_SHIFT) | (location << LOCATION_SHIFT)
+            | (beams << BEAMS_SHIFT) | (connected << CONNECTED_SHIFT) | (action << ACTION_SHIFT)
+            | (performed << PERFORMED_SHIFT) | (position << POSITION_SHIFT) | (rule << RULE_SHIFT)
+            | (delta_id << DELTA_SHIFT) | (kind << KIND_SHIFT))
+
+    # a firing with an odd order_i takes its HOSV's next firing into its row when both fit
+    pair = np.zeros(n, dtype=bool)
+    if n > 1:
+        pair[:-1] = (fits[:-1] & fits[1:] & (order[:-1] % 2 == 1) & (order[1:] == order[:-1] + 1)
+                     & (hosv[1:] == hosv[:-1]) & (iteration[1:] == iteration[:-1]))
+    second = np.zeros(n, dtype=bool)
+    second[1:] = pair[:-1]
+    first = np.flatnonzero(fits & ~second)
+    paired = pair[first]
+    partner = np.minimum(first + 1, n - 1)
+    code1 = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
+    code2 = np.where(paired, code[partner], 0).astype(object)
+    code2[~paired] = None
+    before2 = np.where(paired, before_id[partner], 0).astype(object)
+    before2[~paired] = None
+    compact = list(zip([run_id] * len(first), iteration[first].tolist(), code1.tolist(),
+                       before_id[first].tolist(), code2.tolist(), before2.tolist()))
+
+    wide: list[tuple] = []
+    if not fits.all():
+        rows = [(run_id, number, *row) for number, columns in blocks for row in zip(*columns)]
+        wide = [rows[k] for k in np.flatnonzero(~fits).tolist()]
+    strengths = [(run_id, ident, value) for ident, value in values.strengths.new]
+    deltas = [(run_id, ident, value) for ident, value in values.deltas.new]
+    values.strengths.new, values.deltas.new = [], []
+    return Encoded(compact, wide, strengths, deltas)
+
+
+# -- decoding, in SQL -----------------------------------------------------------------------------
+
+WIDE_COLUMNS = ("run_id", "iteration", "hosv", "order_i", "sim_time", "previous_action", "location",
+                "beams_remain", "connected", "rule_id", "action", "performed", "position", "strength_before",
+                "delta", "strength_after")  # today's fired_rules columns, in order
+
+
+def _bits(code: str, shift: int, bits: int) -> str:
+    return f"(({code} >> {shift}) & {(1 << bits) - 1})"
+
+
+def _value(table: str, ident: str) -> str:
+    """The double with id ``ident`` in the run's dictionary ``table`` (ids 0 and 1: 0.0 and 1.0)."""
+    return (f"CASE {ident} WHEN 0 THEN CAST(0.0 AS DOUBLE PRECISION) WHEN 1 THEN CAST(1.0 AS DOUBLE PRECISION) "
+            f"ELSE (SELECT v.value FROM {table} v WHERE v.run_id = c.run_id AND v.id = {ident}) END")
+
+
+def _firing(code: str, before: str, order: str) -> str:
+    """The select list of one firing whose code is the SQL expression ``code``."""
+    strength = _value(STRENGTHS_TABLE, before)
+    delta = _value(DELTAS_TABLE, _bits(code, DELTA_SHIFT, DELTA_BITS))
+    rule = _bits(code, RULE_SHIFT, RULE_BITS)
+    kind = _bits(code, KIND_SHIFT, KIND_BITS)
+    return ",\n           ".join([
+        "c.run_id", "c.iteration",
+        f"CAST({_bits('c.code1', ORDER_BITS, HOSV_BITS)} AS SMALLINT) AS hosv",
+        f"CAST({order} AS INTEGER) AS order_i",
+        f"CAST({order} - 1 + ({code} >> {GAP_SHIFT}) AS INTEGER) AS sim_time",
+        f"CAST({_bits(code, PREVIOUS_SHIFT, 2)} AS SMALLINT) AS previous_action",
+        f"CAST({_bits(code, LOCATION_SHIFT, 2)} AS SMALLINT) AS location",
+        f"CAST({_bits(code, BEAMS_SHIFT, 1)} AS SMALLINT) AS beams_remain",
+        f"CAST({_bits(code, CONNECTED_SHIFT, 1)} AS SMALLINT) AS connected",
+        f"CAST(NULLIF({rule}, 0) - 1 AS INTEGER) AS rule_id",
+        f"CAST({_bits(code, ACTION_SHIFT, 2)} AS SMALLINT) AS action",
+        f"({_bits(code, PERFORMED_SHIFT, 1)} = 1) AS performed",
+        f"CAST({_bits(code, POSITION_SHIFT, POSITION_BITS)} AS INTEGER) AS position",
+        f"{strength} AS strength_before",
+        f"{delta} AS delta",
+        f"CASE {kind} WHEN {AFTER_SUM} THEN ({strength}) + ({delta}) WHEN {AFTER_SAME} THEN {strength} "
+        f"WHEN {AFTER_ONE} THEN CAST(1.0 AS DOUBLE PRECISION) ELSE CAST(0.0 AS DOUBLE PRECISION) END "
+        "AS strength_after",
+    ])
+
+
+def view_sql() -> str:
+    """The body of the view ``fired_rules``: today's sixteen columns over the compact and the wide table."""
+    order1 = f"(c.code1 & {(1 << ORDER_BITS) - 1})"
+    return (f"SELECT {', '.join(WIDE_COLUMNS)} FROM {WIDE_TABLE}\n"
+            f"UNION ALL\nSELECT {_firing(f'(c.code1 >> {KEY_BITS})', 'c.before1', order1)}\n"
+            f"    FROM {COMPACT_TABLE} c\n"
+            f"UNION ALL\nSELECT {_firing('c.code2', 'c.before2', f'{order1} + 1')}\n"
+            f"    FROM {COMPACT_TABLE} c WHERE c.code2 IS NOT NULL")
