@@ -11,9 +11,9 @@ Query time is measured inside :func:`truss_des.audit.audit_iteration` (``Audit.q
 opening the read-only connection, the schema check and every query); the total includes building
 the result. Each figure is the median of several repetitions, for an early, a middle and the last
 deadlocked iteration of the run — the last is the worst case for reconstructing the strengths of
-rules that did not fire, which without an index means scanning the run's earlier trace. The
-benchmark then adds the index the audit would like, ``fired_rules (run_id, hosv, rule_id,
-iteration, order_i)``, and measures again.
+rules that did not fire, which means reading the run's earlier trace backwards until every rule was
+seen. (``fired_rules`` is a view over the compact trace since schema revision 0007: no index can be
+added to it, so the index this benchmark once also measured is gone.)
 
     python benchmarks/bench_audit.py [--rows 10000000] [--db PATH] [--keep]
 """
@@ -33,8 +33,8 @@ from truss_des.config import build_config
 from truss_des.db.store import open_store
 from truss_des.sim.learner import LearningRun
 
-TABLES = ("iterations", "fired_rules", "deadlocks", "deadlock_waits", "rules")
-INDEX = "CREATE INDEX IF NOT EXISTS ix_bench_fired_rules_rule ON fired_rules (run_id, hosv, rule_id, iteration, order_i)"
+TABLES = ("iterations", "fired_compact", "fired_rules_wide", "strength_values", "delta_values", "deadlocks",
+          "deadlock_waits", "rules")  # every table of a run's rows (fired_rules is a view over the first four)
 
 
 def store_seed_run(db: Path, iterations: int) -> int:
@@ -58,7 +58,7 @@ def replicate(db: Path, seed_run: int, target_rows: int) -> int:
     rows = {t: conn.execute(f"SELECT * FROM {t} WHERE run_id = ?", (seed_run,)).fetchall() for t in TABLES}
     run_row = conn.execute("SELECT * FROM runs WHERE id = ?", (seed_run,)).fetchone()
     total = conn.execute("SELECT count(*) FROM fired_rules").fetchone()[0]
-    per_run = len(rows["fired_rules"])
+    per_run = conn.execute("SELECT count(*) FROM fired_rules WHERE run_id = ?", (seed_run,)).fetchone()[0]
     run_id = seed_run
     while total + per_run <= target_rows or total < target_rows:
         run_id += 1
@@ -89,7 +89,7 @@ def measure(db: Path, run_id: int, iteration: int, repeats: int = 7) -> tuple[fl
 
 def worst_case(db: Path, run_id: int, iteration: int) -> tuple[float, int, int]:
     """Query time for the strengths of *every* rule of the run: a rule that never fired makes the
-    index-free scan read the run's whole earlier trace (an audit asks only for unfired alternatives)."""
+    backward read go through the run's whole earlier trace (an audit asks only for unfired alternatives)."""
     from truss_des.audit import load
 
     with load.reading(db) as conn:
@@ -129,20 +129,14 @@ def run(db: Path, args: argparse.Namespace) -> None:
 
     deadlocks = [d.iteration for d in list_deadlocks(db, last).deadlocks]
     picks = {"early": deadlocks[0], "middle": deadlocks[len(deadlocks) // 2], "last": deadlocks[-1]}
-    for label in ("without", "with"):
-        if label == "with":
-            t0 = time.perf_counter()
-            with sqlite3.connect(db) as conn:
-                conn.execute(INDEX)
-            print(f"created the index (run_id, hosv, rule_id, iteration, order_i) in {time.perf_counter() - t0:.1f} s")
-        worst, found, asked = worst_case(db, last, picks["last"])
-        print(f"{label} the rule index: strengths of all {asked} rules of the run at iteration {picks['last']} "
-              f"({asked - found} never fired before; the scan's worst case): {worst * 1000:.1f} ms")
-        for name, number in picks.items():
-            query, total = measure(db, last, number)
-            verdict = "ok" if query < 0.2 else "OVER 0.2 s"
-            print(f"{label} the rule index: audit of run {last} iteration {number} ({name} deadlock): "
-                  f"query {query * 1000:.1f} ms, total {total * 1000:.1f} ms  [{verdict}]")
+    worst, found, asked = worst_case(db, last, picks["last"])
+    print(f"strengths of all {asked} rules of the run at iteration {picks['last']} "
+          f"({asked - found} never fired before; the backward read's worst case): {worst * 1000:.1f} ms")
+    for name, number in picks.items():
+        query, total = measure(db, last, number)
+        verdict = "ok" if query < 0.2 else "OVER 0.2 s"
+        print(f"audit of run {last} iteration {number} ({name} deadlock): "
+              f"query {query * 1000:.1f} ms, total {total * 1000:.1f} ms  [{verdict}]")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ import pytest
 from sqlalchemy import URL, create_engine, select, text
 
 from truss_des.config import Config, build_config
-from truss_des.db.models import TABLES
+from truss_des.db.models import TABLES, VIEWS
 
 PG_BASE = URL.create("postgresql+psycopg", username="postgres", host="127.0.0.1", port=5432, database="test")
 SMALL = {"hosv": 5, "convergence": {"max_iterations": 20}}
@@ -71,13 +71,13 @@ VOLATILE = {"runs": {"id", "started_at", "finished_at", "wall_time", "git_commit
 
 
 def dump(url: URL | str) -> dict[str, list[tuple]]:
-    """Every table's rows in primary-key order, without columns that differ between two stores
-    of the same run (ids, clock times)."""
+    """Every table's rows in primary-key order, and the view ``fired_rules``'s in its key order, without
+    columns that differ between two stores of the same run (ids, clock times)."""
     engine = create_engine(url)
     out: dict[str, list[tuple]] = {}
     try:
         with engine.connect() as connection:
-            for table in TABLES:
+            for table in (*TABLES, *VIEWS):
                 columns = [c for c in table.c if c.name not in VOLATILE.get(table.name, set())]
                 order = list(table.primary_key.columns)
                 rows = connection.execute(select(*columns).order_by(*order)).all()

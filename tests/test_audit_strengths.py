@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
-import sqlite3
 
 import pytest
 from test_audit_support import deadlock_config, store_run, team
@@ -74,8 +72,9 @@ def test_next_iteration_starts_from_the_strengths_the_audit_predicts(hesitant):
         assert {key: before[key] for key in shared} == pytest.approx({key: after[key] for key in shared})
 
 
-def test_reconstructed_strengths_match_the_simulation_with_and_without_the_index(tmp_path):
-    """A real learning run: the audit's strengths equal the in-memory agents' strengths, by scan and by index."""
+def test_reconstructed_strengths_match_the_simulation(tmp_path):
+    """A real learning run: the audit's strengths equal the in-memory agents' strengths (read backwards
+    from the compact trace, a span of iterations at a time)."""
     data = {"hosv": 5, "learning": {"method": "e"}, "seed": 3, "convergence": {"max_iterations": 25}}
     db = tmp_path / "real.db"
     run_id = store_run(db, data, {}, iterations=25)
@@ -86,17 +85,12 @@ def test_reconstructed_strengths_match_the_simulation_with_and_without_the_index
     for _ in range(number - 1):
         learner.step()
     truth = {(a.id, r): s for a in learner.agents for r, s in enumerate(a.strengths)}
-    indexed = tmp_path / "indexed.db"
-    shutil.copy(db, indexed)
-    with sqlite3.connect(indexed) as conn:
-        conn.execute("CREATE INDEX ix_test_rule ON fired_rules (run_id, hosv, rule_id, iteration, order_i)")
-    for path in (db, indexed):
-        audit = audit_iteration(path, run_id, number)
-        for choice in audit.choices:
-            for c in choice.candidates:
-                assert c.strength_before == pytest.approx(truth[(choice.hosv, c.rule_id)], abs=1e-12)
-        alternatives = [c for ch in audit.choices for c in ch.candidates if not c.fired]
-        assert alternatives  # the check covers rules that did not fire in the audited iteration
+    audit = audit_iteration(db, run_id, number)
+    for choice in audit.choices:
+        for c in choice.candidates:
+            assert c.strength_before == truth[(choice.hosv, c.rule_id)]  # exactly: the trace stores doubles exactly
+    alternatives = [c for ch in audit.choices for c in ch.candidates if not c.fired]
+    assert alternatives  # the check covers rules that did not fire in the audited iteration
 
 
 def test_a_run_without_a_rule_table_is_audited_without_probabilities(tmp_path):

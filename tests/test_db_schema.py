@@ -21,8 +21,10 @@ from truss_des.db.store import open_store
 from truss_des.errors import StoreError
 
 REV1 = Path(__file__).parent / "data" / "schema_0001.db"
-TABLES = ("sweeps", "runs", "iterations", "fired_rules", "deadlocks", "deadlock_waits", "rules")
-VIEWS = {"run_summary", "learning_curve", "deadlock_kinds", "rule_usage"}
+TABLES = ("sweeps", "runs", "iterations", "fired_compact", "fired_rules_wide", "strength_values", "delta_values",
+          "deadlocks", "deadlock_waits", "rules")
+VIEWS = {"run_summary", "learning_curve", "deadlock_kinds", "rule_usage", "fired_rules"}
+COUNTED = ("sweeps", "runs", "iterations", "fired_rules", "deadlocks", "deadlock_waits", "rules")  # rows users see
 
 
 def sha(path: Path) -> str:
@@ -31,7 +33,7 @@ def sha(path: Path) -> str:
 
 def counts(path: Path) -> dict[str, int]:
     with sqlite3.connect(path) as connection:
-        return {t: connection.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0] for t in TABLES}
+        return {t: connection.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0] for t in COUNTED}
 
 
 def _diff(url) -> list:

@@ -4,10 +4,11 @@ An audit must never change the database it explains, so it reads through
 :func:`truss_des.db.database.reading`: a read-only connection, the one ``truss-des query`` gives users
 (a missing file is an error, not a new empty database). Every query is keyed by the primary keys of the schema, so an audit reads only
 the one iteration it explains — except one: the strengths an HOSV's *unfired* alternatives had
-when the iteration ran. Those were last written by some earlier iteration. With an index led by
-``(run_id, hosv, rule_id)`` on ``fired_rules`` each is one index seek; without it the audit falls
-back to scanning the run's earlier trace once (correct, but it grows with the run's length). See
-``benchmarks/bench_audit.py`` for both figures.
+when the iteration ran. Those were last written by some earlier iteration, so the audit reads the
+run's earlier trace backwards, a growing span of iterations at a time (each a key range of the
+compact trace), until it has seen every rule it needs (:func:`strengths_before`; the figures are in
+``benchmarks/bench_audit.py``). ``fired_rules`` is a view since schema revision 0007, so no index can
+be added to it.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import Connection, and_, func, inspect, select, tuple_
+from sqlalchemy import Connection, and_, func, select
 
 from truss_des.audit.model import AuditError, RunInfo
 from truss_des.db.database import reading  # noqa: F401 - the audit reads through load.reading
@@ -119,12 +120,7 @@ def deadlock_list_rows(conn: Connection, run_id: int, kind: str | None) -> tuple
 
 # -- strengths of rules that did not fire in the audited iteration ----------------------------------
 
-def has_rule_index(conn: Connection) -> bool:
-    """Whether some index on fired_rules starts with run_id, hosv and rule_id (in any order)."""
-    for index in inspect(conn).get_indexes(FIRED.name):
-        if set(index["column_names"][:3]) == {"run_id", "hosv", "rule_id"}:
-            return True
-    return False
+MAX_SPAN = 128  # iterations read at once at most (~40 000 fired rules in a default run)
 
 
 def strengths_before(conn: Connection, run_id: int, number: int,
@@ -133,51 +129,30 @@ def strengths_before(conn: Connection, run_id: int, number: int,
 
     That is the ``strength_after`` of the rule's latest firing in an earlier iteration; pairs that
     never fired before are missing from the result (their strength is the initial one).
+
+    The run's earlier trace is read backwards a span of iterations at a time (1, 2, 4, ... up to
+    :data:`MAX_SPAN` iterations, each a key range of ``fired_rules``), stopping as soon as every wanted rule has been seen: most
+    rules fired in the last few iterations, and only a rule that never fired reads the whole run.
     """
     wanted = sorted(set(pairs))
     if not wanted or number <= 1:
         return {}
-    if has_rule_index(conn):
-        return _by_seeks(conn, run_id, number, wanted)
-    return _by_scan(conn, run_id, number, wanted)
-
-
-def _by_seeks(conn: Connection, run_id: int, number: int, wanted: list[tuple[int, int]]) -> dict:
-    """One correlated LIMIT 1 sub-query per rule: an index seek each (SQLite and PostgreSQL)."""
-    f = FIRED.alias("f")
-    latest = (select(f.c.strength_after)
-              .where(f.c.run_id == RULES.c.run_id, f.c.hosv == RULES.c.hosv, f.c.rule_id == RULES.c.rule_id,
-                     f.c.iteration < number)
-              .order_by(f.c.iteration.desc(), f.c.order_i.desc()).limit(1).scalar_subquery())
-    found: dict[tuple[int, int], float] = {}
-    for start in range(0, len(wanted), 400):
-        chunk = wanted[start:start + 400]
-        query = (select(RULES.c.hosv, RULES.c.rule_id, latest.label("strength"))
-                 .where(RULES.c.run_id == run_id, tuple_(RULES.c.hosv, RULES.c.rule_id).in_(chunk)))
-        found.update({(h, r): s for h, r, s in conn.execute(query) if s is not None})
-    return found
-
-
-def _by_scan(conn: Connection, run_id: int, number: int, wanted: list[tuple[int, int]]) -> dict:
-    """Without the index: read the run's earlier trace once, newest iteration first, and stop as
-    soon as every wanted rule has been seen (rules that never fired before cost the whole scan)."""
     missing = set(wanted)
     hosvs = sorted({h for h, _ in wanted})
     rules = sorted({r for _, r in wanted})
-    query = (select(FIRED.c.hosv, FIRED.c.rule_id, FIRED.c.strength_after)
-             .where(FIRED.c.run_id == run_id, FIRED.c.iteration < number, FIRED.c.hosv.in_(hosvs),
-                    FIRED.c.rule_id.in_(rules))
-             .order_by(FIRED.c.iteration.desc(), FIRED.c.hosv.desc(), FIRED.c.order_i.desc()))
     found: dict[tuple[int, int], float] = {}
-    result = conn.execute(query)
-    try:
-        for hosv, rule_id, strength in result:
-            key = (hosv, rule_id)
+    high, span = number - 1, 1
+    while missing and high >= 1:
+        low = max(1, high - span + 1)
+        query = (select(FIRED.c.iteration, FIRED.c.hosv, FIRED.c.order_i, FIRED.c.rule_id, FIRED.c.strength_after)
+                 .where(FIRED.c.run_id == run_id, FIRED.c.iteration >= low, FIRED.c.iteration <= high,
+                        FIRED.c.hosv.in_(hosvs), FIRED.c.rule_id.in_(rules)))
+        rows = sorted(conn.execute(query), key=lambda r: (r.iteration, r.order_i), reverse=True)
+        for row in rows:  # newest first: a rule's first row here is its latest firing in the span
+            key = (row.hosv, row.rule_id)
             if key in missing:
-                found[key] = strength
+                found[key] = row.strength_after
                 missing.discard(key)
-                if not missing:
-                    break
-    finally:
-        result.close()
+        high, span = low - 1, min(span * 2, MAX_SPAN)
     return found
+

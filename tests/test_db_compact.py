@@ -1,0 +1,244 @@
+"""The compact fired-rule trace (schema revision 0007): the view ``fired_rules`` gives back exactly the rows
+of the table it replaced, written fresh or converted by the migration, on SQLite and PostgreSQL.
+
+"Exactly" is checked bit for bit: every double is compared by its IEEE bits (so -0.0 is not 0.0) and by
+type (a float never comes back as an int), NULL rule ids stay NULL; booleans compare as 0 and 1.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+import struct
+from pathlib import Path
+
+import pytest
+from db_support import backend_url, pg_url  # noqa: F401 - pg_url is a fixture
+from sqlalchemy import create_engine, inspect, text
+
+from truss_des.config import build_config
+from truss_des.db import compact, migrate
+from truss_des.db.database import Database
+from truss_des.db.merge import merge_run
+from truss_des.db.store import open_store
+from truss_des.db.writer import FIRED_COLUMNS, fired_rows
+from truss_des.runner import execute
+from truss_des.sim.learner import learn
+
+STORED_0006 = Path(__file__).parent / "data" / "schema_0006.db"  # made by tests/data/make_schema_0006.py
+KEY = "run_id, iteration, hosv, order_i"
+CONFIGS = [  # both firing modes, clipping on and off (a floor above 0 sends first clips to fired_rules_wide)
+    {"hosv": 5, "seed": 1, "learning": {"method": "e"}, "convergence": {"max_iterations": 8}},
+    {"hosv": 4, "seed": 2, "learning": {"method": "c"}, "rules": {"firing": "decision_point"},
+     "convergence": {"max_iterations": 8}},
+    {"hosv": 3, "seed": 3, "learning": {"method": "d", "clip": False, "floor": 0.05},
+     "convergence": {"max_iterations": 8}},
+]
+# firings no code can hold, and the values a trace can only meet at its edges: NULL rule, -0.0, a position
+# past the code's range, an order and a gap past theirs, a strength_after of none of the four kinds
+EDGE_ROWS = [  # (iteration - 1000, hosv, order_i, sim_time, previous_action, location, beams_remain, connected,
+    #             rule_id, action, performed, position, strength_before, delta, strength_after)
+    (0, 0, 1, 0, 0, 0, 0, 0, None, 0, True, 0, 0.0, -0.0, 0.0),
+    (0, 0, 2, 5, 3, 3, 1, 1, 7, 3, False, 40, 0.25, -0.5, 0.0),
+    (1, 1, 1500, 1499, 1, 2, 0, 1, 3, 2, True, 3, 0.5, 0.125, 0.625),
+    (1, 1, 1501, 90000, 1, 2, 0, 1, 3, 2, True, 3, 0.5, 0.125, 0.625),
+    (2, 2, 1, 0, 2, 1, 1, 0, 300, 1, True, 2, 0.75, 0.5, 0.3),
+    (2, 2, 2, 1, 2, 1, 1, 0, 4, 1, True, 2, -0.0, -0.0, -0.0),
+]
+
+
+def exact(rows) -> list[tuple]:
+    """Rows with every float as (its type, its bits): equality means bit-for-bit the same values."""
+    return [tuple(("float", struct.pack("<d", v).hex()) if isinstance(v, float) else
+                  int(v) if isinstance(v, bool) else v for v in row) for row in rows]
+
+
+def view_rows(url) -> list[tuple]:
+    engine = create_engine(url)
+    try:
+        with engine.connect() as connection:
+            return exact(connection.execute(text(f"SELECT * FROM fired_rules ORDER BY {KEY}")).all())
+    finally:
+        engine.dispose()
+
+
+def simulated_rows(run_ids: list[int]) -> list[tuple]:
+    rows = []
+    for run_id, data in zip(run_ids, CONFIGS, strict=True):
+        records, _ = learn(build_config(data))
+        rows += [row for record in records for row in fired_rows(run_id, record)]
+    return exact(sorted(rows, key=lambda r: r[:4]))
+
+
+# -- the encoder -------------------------------------------------------------------------------------
+
+def _columns(rows: list[tuple]) -> tuple[tuple, ...]:
+    return tuple(zip(*rows))
+
+
+def test_a_firing_and_its_next_share_a_row_and_ids_follow_first_occurrence():
+    """Firings 1 and 2 of an HOSV fill one row, 3 is alone; new strengths get ids 2, 3, ... as first met."""
+    rows = [(0, 1, 0, 0, 0, 0, 0, 4, 1, True, 1, 0.5, 1.0, 1.0),
+            (0, 2, 1, 1, 1, 0, 0, 4, 1, True, 2, 0.25, -0.5, 0.0),
+            (0, 3, 2, 1, 1, 0, 0, 5, 1, False, 2, 0.5, 0.125, 0.625)]
+    encoded = compact.encode(7, [(3, _columns(rows))], compact.RunValues())
+    assert [r[:2] for r in encoded.compact] == [(7, 3), (7, 3)]
+    assert [(r[4] is None, r[5] is None) for r in encoded.compact] == [(False, False), (True, True)]
+    assert encoded.strengths == [(7, 2, 0.5), (7, 3, 0.25)]
+    assert encoded.deltas == [(7, 2, -0.5), (7, 3, 0.125)]
+    assert encoded.wide == []
+
+
+def test_what_no_code_holds_is_stored_wide_and_known_values_keep_their_ids():
+    """Out-of-range fields and an unexplained strength_after go to fired_rules_wide, row for row as given."""
+    values = compact.RunValues()
+    compact.encode(1, [(1, _columns([(0, 1, 0, 0, 0, 0, 0, 1, 0, True, 0, 0.5, 0.5, 1.0)]))], values)
+    rows = [(0, 1, 0, 0, 0, 0, 0, 1, 0, True, 40, 0.5, 0.5, 1.0),  # position 40: past 5 bits
+            (0, 2, 1, 0, 0, 0, 0, 1, 0, True, 1, 0.5, 0.5, 0.3),  # 0.3 is none of the four kinds
+            (0, 3, 2, 0, 0, 0, 0, None, 0, True, 1, 0.5, 0.5, 1.0)]
+    encoded = compact.encode(1, [(2, _columns(rows))], values)
+    assert encoded.wide == [(1, 2, *rows[0]), (1, 2, *rows[1])]
+    assert len(encoded.compact) == 1 and encoded.strengths == [] and encoded.deltas == []
+
+
+# -- fresh runs ----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_the_view_gives_back_every_simulated_row_exactly(backend, tmp_path, request):
+    """Runs stored at this revision: the view's rows are the simulation's fired rules, bit for bit."""
+    url = backend_url(backend, tmp_path, request)
+    with open_store(url, batch_rows=500) as store:  # small batches: dictionaries carried across batches
+        run_ids = [execute(build_config(data), store).run_id for data in CONFIGS]
+    assert view_rows(url) == simulated_rows(run_ids)
+
+
+def test_one_iteration_is_fetched_through_the_key_of_both_tables(tmp_path):
+    """A filter on run_id and iteration reaches the primary key of fired_compact and fired_rules_wide."""
+    db = tmp_path / "plan.db"
+    open_store(db).close()
+    with sqlite3.connect(db) as connection:
+        plan = " ".join(row[3] for row in connection.execute(
+            "EXPLAIN QUERY PLAN SELECT * FROM fired_rules WHERE run_id = 1 AND iteration = 2"))
+    assert plan.count("USING PRIMARY KEY (run_id=? AND iteration=?)") == 3, plan
+    assert "SCAN" not in plan.replace("SCAN fired_rules", "")
+
+
+def test_a_run_merged_from_a_worker_file_reads_the_same(tmp_path):
+    """merge_run copies the compact tables and dictionaries under the main database's run id."""
+    part, main = tmp_path / "part.db", tmp_path / "main.db"
+    with open_store(part) as store:
+        execute(build_config(CONFIGS[2]), store)
+    with open_store(main) as store:
+        execute(build_config(CONFIGS[0]), store)
+        second = store.begin_run(build_config(CONFIGS[2]))
+    merge_run(Database.of(main), part, second)
+    with sqlite3.connect(main) as connection:
+        for table in ("fired_compact", "strength_values", "delta_values"):
+            assert connection.execute(f"SELECT count(*) FROM {table} WHERE run_id = ?", (second,)).fetchone()[0]
+    merged = [row for row in view_rows(f"sqlite:///{main}") if row[0] == second]
+    alone = [(second, *row[1:]) for row in view_rows(f"sqlite:///{part}")]
+    assert merged == alone and merged
+
+
+# -- the migration ---------------------------------------------------------------------------------------
+
+def _add_edge_rows(connection, run_id: int) -> None:
+    """Three extra iterations of ``run_id`` at revision 0006 holding EDGE_ROWS (iteration 1000 + k)."""
+    for k in range(3):
+        connection.execute(text("INSERT INTO iterations (run_id, number, outcome, steps, fired_count, beams_placed, "
+                                "vertices_connected, simpy_events) VALUES (:r, :n, 'deadlock', 1, 2, 0, 0, 0)"),
+                           {"r": run_id, "n": 1000 + k})
+    marks = ", ".join(f":c{k}" for k in range(len(FIRED_COLUMNS)))
+    for offset, *rest in EDGE_ROWS:
+        row = (run_id, 1000 + offset, *rest)
+        connection.execute(text(f"INSERT INTO fired_rules ({', '.join(FIRED_COLUMNS)}) VALUES ({marks})"),
+                           {f"c{k}": value for k, value in enumerate(row)})
+
+
+def _old_table_rows(url) -> list[tuple]:
+    engine = create_engine(url)
+    try:
+        with engine.connect() as connection:
+            assert "fired_rules" in inspect(connection).get_table_names()
+            return exact(connection.execute(text(f"SELECT * FROM fired_rules ORDER BY {KEY}")).all())
+    finally:
+        engine.dispose()
+
+
+def _migrate(url, revision: str, down: bool = False) -> None:
+    from alembic import command
+
+    engine = create_engine(url)
+    try:
+        with engine.connect() as connection:
+            config = migrate.alembic_config(connection)
+            (command.downgrade if down else command.upgrade)(config, revision)
+            if connection.in_transaction():
+                connection.commit()
+    finally:
+        engine.dispose()
+
+
+def _round_trip(url) -> None:
+    """At 0006 with rows: upgrade, the view equals the old table; downgrade, the table is back, the same."""
+    before = _old_table_rows(url)
+    assert before and any(row[9] is None for row in before)
+    _migrate(url, "head")
+    assert view_rows(url) == before
+    engine = create_engine(url)
+    with engine.connect() as connection:
+        names = inspect(connection)
+        assert "fired_rules" in names.get_view_names() and "fired_rules" not in names.get_table_names()
+        wide = connection.execute(text("SELECT count(*) FROM fired_rules_wide")).scalar_one()
+        assert 0 < wide < len(before) / 10  # the edge rows (and first clips to the floor), not the trace
+        for view in ("rule_usage", "firing_candidates", "deadlock_penalty", "rule_saturation"):
+            connection.execute(text(f"SELECT count(*) FROM {view}")).scalar_one()
+    engine.dispose()
+    _migrate(url, "0006", down=True)
+    assert _old_table_rows(url) == before
+    _migrate(url, "head")
+    assert view_rows(url) == before
+
+
+def test_the_migration_converts_a_stored_0006_file_and_back(tmp_path):
+    """The stored revision-0006 file (three real runs, both firing modes) plus edge rows, on SQLite."""
+    db = tmp_path / "old.db"
+    shutil.copy(STORED_0006, db)
+    url = f"sqlite:///{db}"
+    engine = create_engine(url)
+    with engine.begin() as connection:
+        assert migrate.current(connection) == "0006"
+        _add_edge_rows(connection, 1)
+    engine.dispose()
+    _round_trip(url)
+
+
+def test_the_migration_converts_the_stored_rows_on_postgresql(pg_url):  # noqa: F811 - fixture
+    """The same rows copied into a PostgreSQL database at revision 0006 (where -0.0 is kept as such)."""
+    _migrate(pg_url, "0006")
+    source = sqlite3.connect(STORED_0006)
+    runs = [r[0] for r in source.execute("SELECT id FROM runs ORDER BY id")]
+    engine = create_engine(pg_url)
+    with engine.begin() as connection:
+        for run_id in runs:
+            connection.execute(text(
+                "INSERT INTO runs (id, status, method, hosv, seed, r, g, firing, rule_set, deadlock_period, "
+                "max_steps, max_iterations, triangles, bay_capacity, config, config_fingerprint, package_version, "
+                "started_at) VALUES (:id, 'complete', 'e', 5, 0, 1, 0.5, 'every_step', 'paper', 20, 500, 500, 6, "
+                "3, '{}', 'x', 'x', '2026-01-01')"), {"id": run_id})
+        for table, columns in (("iterations", "run_id, number, outcome, steps, fired_count, beams_placed, "
+                                              "vertices_connected, simpy_events"),
+                               ("fired_rules", ", ".join(FIRED_COLUMNS))):
+            names = columns.split(", ")
+            rows = source.execute(f"SELECT {columns} FROM {table}").fetchall()
+            if table == "fired_rules":  # SQLite keeps booleans as 0/1
+                at = names.index("performed")
+                rows = [row[:at] + (bool(row[at]),) + row[at + 1:] for row in rows]
+            marks = ", ".join(f":{n}" for n in names)
+            connection.execute(text(f"INSERT INTO {table} ({columns}) VALUES ({marks})"),
+                               [dict(zip(names, row)) for row in rows])
+        _add_edge_rows(connection, runs[0])
+    engine.dispose()
+    source.close()
+    assert any(row[13:] == (("float", struct.pack("<d", -0.0).hex()),) * 3 for row in _old_table_rows(pg_url))
+    _round_trip(pg_url)
