@@ -2,10 +2,11 @@
 
 Prints, for the issue's targets:
 
-1. rows/s of the project's trace writer (records -> rows -> executemany, in its transaction) versus
-   raw ``sqlite3`` ``executemany`` of the same rows, already built, into the same schema, in the same
-   process (target: writer >= 80% of raw);
-2. bytes per fired-rule row on disk;
+1. rows/s of the project's trace writer (records -> compact rows -> executemany, in its transaction)
+   versus raw ``sqlite3`` ``executemany`` of the same compact rows (``fired_compact`` and the run's
+   dictionaries, :mod:`truss_des.db.compact`), already built, into the same schema, in the same process
+   (target: writer >= 80% of raw); both rates count fired rules (a compact row holds up to two);
+2. bytes per fired-rule row on disk (the compact tables' pages, and the whole file);
 3. wall time of a default learning run with the trace stored versus not stored (target: <= 20%), with
    the in-process writer and with the background writer process (``open_store(..., background=True)``,
    what ``truss-des run`` uses), the three interleaved in each repetition so both modes see the same
@@ -31,7 +32,8 @@ from pathlib import Path
 
 from truss_des.config import build_config
 from truss_des.db.store import open_store
-from truss_des.db.writer import FIRED_COLUMNS, ITERATION_COLUMNS, fired_rows, iteration_row
+from truss_des.db import compact
+from truss_des.db.writer import ITERATION_COLUMNS, iteration_row
 from truss_des.runner import execute
 from truss_des.sim.learner import learn
 
@@ -60,7 +62,7 @@ def raw_rate(records, directory: Path, tag: str) -> float:
     path = directory / f"raw-{tag}.db"
     fresh_store(directory, path.name).close()  # same schema, pragmas and journal mode
     iterations = [iteration_row(1, r) for r in records]
-    fired = [row for r in records for row in fired_rows(1, r)]
+    encoded = compact_rows(1, records)
     connection = sqlite3.connect(path, isolation_level=None)
     connection.execute("PRAGMA synchronous = NORMAL")
     connection.execute("PRAGMA foreign_keys = ON")
@@ -72,17 +74,32 @@ def raw_rate(records, directory: Path, tag: str) -> float:
     connection.execute("BEGIN IMMEDIATE")
     connection.executemany(f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
                            f"({', '.join('?' * len(ITERATION_COLUMNS))})", iterations)
-    connection.executemany(f"INSERT INTO fired_rules ({', '.join(FIRED_COLUMNS)}) VALUES "
-                           f"({', '.join('?' * len(FIRED_COLUMNS))})", fired)
+    insert_compact(connection, encoded)
     connection.execute("COMMIT")
     elapsed = time.perf_counter() - started
     connection.close()
-    return len(fired) / elapsed
+    return sum(r.fired_count for r in records) / elapsed
+
+
+def compact_rows(run_id: int, records) -> compact.Encoded:
+    """The run's fired rules as the writer would store them (built once, outside any timing)."""
+    return compact.encode(run_id, [(r.number, r.fired_columns) for r in records], compact.RunValues())
+
+
+def insert_compact(connection, encoded: compact.Encoded) -> None:
+    for table, columns, rows in ((compact.STRENGTHS_TABLE, compact.VALUE_COLUMNS, encoded.strengths),
+                                 (compact.DELTAS_TABLE, compact.VALUE_COLUMNS, encoded.deltas),
+                                 (compact.COMPACT_TABLE, compact.COMPACT_COLUMNS, encoded.compact),
+                                 (compact.WIDE_TABLE, compact.WIDE_COLUMNS, encoded.wide)):
+        if rows:
+            connection.executemany(f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
+                                   f"({', '.join('?' * len(columns))})", rows)
 
 
 def bytes_per_row(path: Path) -> float:
     connection = sqlite3.connect(path)
-    pages = connection.execute("SELECT SUM(pgsize) FROM dbstat WHERE name IN ('fired_rules')").fetchone()[0] \
+    pages = connection.execute("SELECT SUM(pgsize) FROM dbstat WHERE name IN ('fired_compact', 'fired_rules_wide',"
+                               " 'strength_values', 'delta_values')").fetchone()[0] \
         if _has_dbstat(connection) else None
     count = connection.execute("SELECT COUNT(*) FROM fired_rules").fetchone()[0]
     connection.close()
@@ -124,13 +141,12 @@ def run_overhead(directory: Path, repeat: int) -> tuple[dict[str, list[float]], 
 def big_database(records, directory: Path, target_rows: int) -> tuple[Path, int, float]:
     path = directory / "big.db"
     fresh_store(directory, path.name).close()
-    base_fired = [row[1:] for r in records for row in fired_rows(0, r)]
+    base = compact_rows(0, records)
     base_iterations = [row[1:] for row in (iteration_row(0, r) for r in records)]
+    per_run = sum(r.fired_count for r in records)
     connection = sqlite3.connect(path, isolation_level=None)
     connection.execute("PRAGMA synchronous = OFF")
     connection.execute("PRAGMA foreign_keys = OFF")
-    insert_fired = (f"INSERT INTO fired_rules ({', '.join(FIRED_COLUMNS)}) VALUES "
-                    f"({', '.join('?' * len(FIRED_COLUMNS))})")
     insert_iter = (f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
                    f"({', '.join('?' * len(ITERATION_COLUMNS))})")
     started = time.perf_counter()
@@ -144,8 +160,9 @@ def big_database(records, directory: Path, target_rows: int) -> tuple[Path, int,
                            " 1, 0.5, 'every_step', 'paper', 20, 500, 500, 6, 3, '{}', 'x', 'x', '2024-01-01')",
                            (run_id, run_id))
         connection.executemany(insert_iter, [(run_id, *row) for row in base_iterations])
-        connection.executemany(insert_fired, [(run_id, *row) for row in base_fired])
-        total += len(base_fired)
+        insert_compact(connection, compact.Encoded(*([(run_id, *row[1:]) for row in rows] for rows in (
+            base.compact, base.wide, base.strengths, base.deltas))))
+        total += per_run
     connection.execute("COMMIT")
     connection.close()
     return path, total, time.perf_counter() - started
@@ -186,10 +203,11 @@ def main() -> None:
             raws.append(raw_rate(records, directory, str(k)))
         best_ours, best_raw = max(ours), max(raws)
         print(f"trace writer        : {best_ours:12,.0f} rows/s  (records -> rows -> multi-row executemany, {rows:,} rows)")
-        print(f"raw sqlite3         : {best_raw:12,.0f} rows/s  (executemany of pre-built rows, same schema)")
+        print(f"raw sqlite3         : {best_raw:12,.0f} rows/s  (executemany of the pre-built compact rows, "
+              "same schema)")
         print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%)")
-        print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_rules b-tree pages / rows; "
-              f"whole file {path.stat().st_size / rows:.1f})")
+        print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_compact, fired_rules_wide and "
+              f"dictionary b-tree pages / rows; whole file {path.stat().st_size / rows:.1f})")
         runs, lifetimes, fired = run_overhead(directory, args.repeat)
         plain = min(runs["plain"])
         print(f"run without store   : {plain:12.3f} s   (default configuration, {fired:,} fired rules; best of "
