@@ -168,29 +168,32 @@ def big_database(records, directory: Path, target_rows: int) -> tuple[Path, int,
     return path, total, time.perf_counter() - started
 
 
-def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tuple[float, float, float, int]:
-    """Median, 95th percentile and first (cold page cache of a fresh connection) fetch time, in ms."""
+def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tuple[float, float, float, int, float]:
+    """Median, 95th percentile and first (cold page cache of a fresh connection) fetch time, in ms, and the
+    median CPU time of a fetch (what the fetch costs when the machine is busy with other work)."""
     connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    times, count = [], 0
+    times, cpus, count = [], [], 0
     step = max(1, runs // 20)
     for k in range(samples):
         run_id = 1 + (k * step) % runs
         iteration = 1 + (k * 7919) % iterations
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         rows = connection.execute("SELECT * FROM fired_rules WHERE run_id = ? AND iteration = ?",
                                   (run_id, iteration)).fetchall()
         times.append(time.perf_counter() - started)
+        cpus.append(time.process_time() - cpu)
         count = len(rows)
     connection.close()
     ordered = sorted(times)
     return (statistics.median(times) * 1000, ordered[int(0.95 * (len(ordered) - 1))] * 1000, times[0] * 1000,
-            count)
+            count, statistics.median(cpus) * 1000)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rows", type=int, default=10_000_000, help="fired-rule rows of the big database")
     parser.add_argument("--repeat", type=int, default=3, help="timed repetitions (best reported)")
+    parser.add_argument("--skip-runs", action="store_true", help="leave out 3. (the learning runs' overhead)")
     args = parser.parse_args()
     config = build_config({})
     records, _ = learn(config)
@@ -208,23 +211,32 @@ def main() -> None:
         print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%)")
         print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_compact, fired_rules_wide and "
               f"dictionary b-tree pages / rows; whole file {path.stat().st_size / rows:.1f})")
-        runs, lifetimes, fired = run_overhead(directory, args.repeat)
-        plain = min(runs["plain"])
-        print(f"run without store   : {plain:12.3f} s   (default configuration, {fired:,} fired rules; best of "
-              f"{args.repeat}, median {statistics.median(runs['plain']):.3f} s)")
-        for mode in ("in-process", "background"):
-            best, median = min(runs[mode]), statistics.median(runs[mode])
-            print(f"run, {mode + ' writer':18s}: {best:8.3f} s   overhead {best / plain - 1:4.0%} best, "
-                  f"{median / statistics.median(runs['plain']) - 1:4.0%} median  (target <= 20%; open + close "
-                  f"{min(lifetimes[mode]):.3f} s)")
-        started = time.perf_counter()
-        big, total, build = big_database(records, directory, args.rows)
-        runs = -(-total // sum(r.fired_count for r in records))
-        print(f"big database        : {total:,} fired-rule rows in {runs} runs, built by raw executemany "
-              f"in {build:.0f} s in a temp dir ({os.path.getsize(big) / 1e6:,.0f} MB)")
-        median, p95, first, count = fetch_time(big, runs, len(records))
-        print(f"fetch one iteration : {median:12.2f} ms median, {p95:.2f} ms p95, {first:.2f} ms first (cold)"
-              f"  (~{count} rows; target < 10 ms)")
+        if not args.skip_runs:
+            report_runs(directory, args.repeat)
+        fetch_report(records, directory, args.rows)
+
+
+def report_runs(directory: Path, repeat: int) -> None:
+    runs, lifetimes, fired = run_overhead(directory, repeat)
+    plain = min(runs["plain"])
+    print(f"run without store   : {plain:12.3f} s   (default configuration, {fired:,} fired rules; best of "
+          f"{repeat}, median {statistics.median(runs['plain']):.3f} s)")
+    for mode in ("in-process", "background"):
+        best, median = min(runs[mode]), statistics.median(runs[mode])
+        print(f"run, {mode + ' writer':18s}: {best:8.3f} s   overhead {best / plain - 1:4.0%} best, "
+              f"{median / statistics.median(runs['plain']) - 1:4.0%} median  (target <= 20%; open + close "
+              f"{min(lifetimes[mode]):.3f} s)")
+
+
+def fetch_report(records, directory: Path, rows: int) -> None:
+    big, total, build = big_database(records, directory, rows)
+    runs = -(-total // sum(r.fired_count for r in records))
+    print(f"big database        : {total:,} fired-rule rows in {runs} runs, built by raw executemany "
+          f"in {build:.0f} s in a temp dir ({os.path.getsize(big) / 1e6:,.0f} MB)")
+    median, p95, first, count, cpu = fetch_time(big, runs, len(records))
+    print(f"fetch one iteration : {median:12.2f} ms median, {p95:.2f} ms p95, {first:.2f} ms first (cold), "
+          f"{cpu:.2f} ms CPU median  (~{count} rows, through the view fired_rules; target < 10 ms)  "
+          f"[load {' / '.join(f'{x:.1f}' for x in os.getloadavg())}]")
 
 
 if __name__ == "__main__":

@@ -31,7 +31,9 @@ from truss_des.sweep import run_sweep
 from truss_des.sweep.grid import build_spec
 from truss_des.vocabulary import TRACE_LEVELS
 
-DROPPED = {"full": (), "iterations": ("fired_rules",), "outcomes": ("fired_rules", "deadlocks", "deadlock_waits")}
+# the view fired_rules and the tables under it (revision 0007)
+FIRED = ("fired_rules", "fired_compact", "fired_rules_wide", "strength_values", "delta_values")
+DROPPED = {"full": (), "iterations": FIRED, "outcomes": (*FIRED, "deadlocks", "deadlock_waits")}
 
 
 def _cli(*args: str):
