@@ -34,7 +34,7 @@ decoder is SQL only, so the schema needs nothing but the database to be read.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from itertools import chain
+from itertools import chain, repeat
 
 import numpy as np
 
@@ -85,15 +85,14 @@ class Dictionary:
         bits = values.view(np.int64)
         unique, first, inverse = np.unique(bits, return_index=True, return_inverse=True)
         known = self.ids
-        found = np.fromiter((known.get(b, -1) for b in unique.tolist()), dtype=np.int64, count=len(unique))
+        found = np.fromiter(map(known.get, unique.tolist(), repeat(-1)), dtype=np.int64, count=len(unique))
         missing = np.flatnonzero(found < 0)
         if len(missing):
-            for k in missing[np.argsort(first[missing], kind="stable")].tolist():
-                ident = len(known)
-                bit = int(unique[k])
-                known[bit] = ident
-                found[k] = ident
-                self.new.append((ident, float(np.array(bit, dtype=np.int64).view(np.float64))))
+            missing = missing[np.argsort(first[missing], kind="stable")]
+            idents = list(range(len(known), len(known) + len(missing)))
+            known.update(zip(unique[missing].tolist(), idents))
+            found[missing] = idents
+            self.new.extend(zip(idents, unique[missing].view(np.float64).tolist()))
         return found[inverse.reshape(-1)]
 
 
@@ -116,7 +115,22 @@ class Encoded:
 
 
 def _ints(columns: list[tuple], count: int) -> np.ndarray:
-    return np.fromiter(chain.from_iterable(columns), dtype=np.int64, count=count)
+    """Columns of Python ints as one int64 array. Most trace columns hold small non-negative ints, which
+    ``bytes`` converts in C about four times faster than ``np.fromiter``; any other value (None, a
+    negative or larger number) falls back to the general conversion, which raises on None."""
+    try:
+        return np.frombuffer(b"".join(map(bytes, columns)), dtype=np.uint8).astype(np.int64)
+    except (TypeError, ValueError):
+        return np.fromiter(chain.from_iterable(columns), dtype=np.int64, count=count)
+
+
+def _rules(columns: list[tuple], count: int) -> np.ndarray:
+    """``rule_id + 1`` as int64, 0 where no rule matched (None)."""
+    try:
+        return _ints(columns, count) + 1
+    except TypeError:  # a None among them
+        raw = np.fromiter(chain.from_iterable(columns), dtype=np.float64, count=count)  # None -> nan
+        return np.where(np.isnan(raw), 0, np.nan_to_num(raw, nan=-1.0).astype(np.int64) + 1)
 
 
 def _floats(columns: list[tuple], count: int) -> np.ndarray:
@@ -135,13 +149,11 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
     n = sum(sizes)
     field_of = [[columns[k] for _, columns in blocks] for k in range(14)]
     hosv, order, time, previous, location, beams, connected = (_ints(field_of[k], n) for k in range(7))
-    rule_raw = np.fromiter(chain.from_iterable(field_of[7]), dtype=np.float64, count=n)  # None -> nan
+    rule = _rules(field_of[7], n)
     action, performed, position = (_ints(field_of[k], n) for k in (8, 9, 10))
     before, delta, after = (_floats(field_of[k], n) for k in (11, 12, 13))
     iteration = np.repeat(np.fromiter((number for number, _ in blocks), dtype=np.int64, count=len(blocks)), sizes)
 
-    no_rule = np.isnan(rule_raw)
-    rule = np.where(no_rule, 0, np.nan_to_num(rule_raw, nan=-1.0).astype(np.int64) + 1)
     before_id = values.strengths.ids_of(before)
     delta_id = values.deltas.ids_of(delta)
     after_bits = after.view(np.int64)
@@ -175,12 +187,11 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
     paired = pair[first]
     partner = np.minimum(first + 1, n - 1)
     code1 = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
-    code2 = np.where(paired, code[partner], 0).astype(object)
-    code2[~paired] = None
-    before2 = np.where(paired, before_id[partner], 0).astype(object)
-    before2[~paired] = None
+    code2, before2 = code[partner].tolist(), before_id[partner].tolist()
+    for k in np.flatnonzero(~paired).tolist():  # one row in ~40 holds a single firing
+        code2[k] = before2[k] = None
     compact = list(zip([run_id] * len(first), iteration[first].tolist(), code1.tolist(),
-                       before_id[first].tolist(), code2.tolist(), before2.tolist()))
+                       before_id[first].tolist(), code2, before2))
 
     wide: list[tuple] = []
     if not fits.all():
