@@ -38,6 +38,9 @@ from truss_des.runner import execute
 from truss_des.sim.learner import learn
 
 
+CPU_RATES: dict[str, list[float]] = {}  # the same rates by CPU time: what a machine busy with other work hides
+
+
 def fresh_store(directory: Path, name: str):
     return open_store(directory / name, batch_rows=10**9, batch_seconds=10**9)
 
@@ -47,13 +50,14 @@ def writer_rate(records, directory: Path, tag: str) -> tuple[float, int, Path]:
     config = build_config({})
     store = fresh_store(directory, f"writer-{tag}.db")
     run_id = store.begin_run(config)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     for record in records:
         store.add_iteration(run_id, record)
     store.flush()
-    elapsed = time.perf_counter() - started
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
     store.close()
     rows = sum(r.fired_count for r in records)
+    CPU_RATES.setdefault("writer", []).append(rows / cpu)
     return rows / elapsed, rows, directory / f"writer-{tag}.db"
 
 
@@ -70,14 +74,15 @@ def raw_rate(records, directory: Path, tag: str) -> float:
                        " max_steps, max_iterations, triangles, bay_capacity, config, config_fingerprint,"
                        " package_version, started_at) VALUES (1, 'running', 'e', 5, 0, 1, 0.5, 'every_step',"
                        " 'paper', 20, 500, 500, 6, 3, '{}', 'x', 'x', '2024-01-01')")
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     connection.execute("BEGIN IMMEDIATE")
     connection.executemany(f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
                            f"({', '.join('?' * len(ITERATION_COLUMNS))})", iterations)
     insert_compact(connection, encoded)
     connection.execute("COMMIT")
-    elapsed = time.perf_counter() - started
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
     connection.close()
+    CPU_RATES.setdefault("raw", []).append(sum(r.fired_count for r in records) / cpu)
     return sum(r.fired_count for r in records) / elapsed
 
 
@@ -191,7 +196,7 @@ def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tu
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rows", type=int, default=10_000_000, help="fired-rule rows of the big database")
+    parser.add_argument("--rows", type=int, default=10_000_000, help="fired-rule rows of the big database (0: no fetch figure)")
     parser.add_argument("--repeat", type=int, default=3, help="timed repetitions (best reported)")
     parser.add_argument("--skip-runs", action="store_true", help="leave out 3. (the learning runs' overhead)")
     args = parser.parse_args()
@@ -208,12 +213,15 @@ def main() -> None:
         print(f"trace writer        : {best_ours:12,.0f} rows/s  (records -> rows -> multi-row executemany, {rows:,} rows)")
         print(f"raw sqlite3         : {best_raw:12,.0f} rows/s  (executemany of the pre-built compact rows, "
               "same schema)")
-        print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%)")
+        print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%; by CPU time "
+              f"{max(CPU_RATES['writer']) / max(CPU_RATES['raw']):.0%}: writer {max(CPU_RATES['writer']):,.0f}, raw "
+              f"{max(CPU_RATES['raw']):,.0f} rows per CPU second)  [load {' / '.join(f'{x:.1f}' for x in os.getloadavg())}]")
         print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_compact, fired_rules_wide and "
               f"dictionary b-tree pages / rows; whole file {path.stat().st_size / rows:.1f})")
         if not args.skip_runs:
             report_runs(directory, args.repeat)
-        fetch_report(records, directory, args.rows)
+        if args.rows:
+            fetch_report(records, directory, args.rows)
 
 
 def report_runs(directory: Path, repeat: int) -> None:

@@ -83,6 +83,14 @@ class Dictionary:
     def ids_of(self, values: np.ndarray) -> np.ndarray:
         """The id of every value, new values getting the next ids in order of first occurrence."""
         bits = values.view(np.int64)
+        ids = np.zeros(len(bits), dtype=np.int64)  # 0.0: id 0
+        ids[bits == _ONE_BITS] = 1
+        others = np.flatnonzero((bits != _ZERO_BITS) & (bits != _ONE_BITS))  # only these need looking up
+        if len(others):
+            ids[others] = self._lookup(bits[others])
+        return ids
+
+    def _lookup(self, bits: np.ndarray) -> np.ndarray:
         unique, first, inverse = np.unique(bits, return_index=True, return_inverse=True)
         known = self.ids
         found = np.fromiter(map(known.get, unique.tolist(), repeat(-1)), dtype=np.int64, count=len(unique))
