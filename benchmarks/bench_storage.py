@@ -2,10 +2,11 @@
 
 Prints, for the issue's targets:
 
-1. rows/s of the project's trace writer (records -> rows -> executemany, in its transaction) versus
-   raw ``sqlite3`` ``executemany`` of the same rows, already built, into the same schema, in the same
-   process (target: writer >= 80% of raw);
-2. bytes per fired-rule row on disk;
+1. rows/s of the project's trace writer (records -> compact rows -> executemany, in its transaction)
+   versus raw ``sqlite3`` ``executemany`` of the same compact rows (``fired_compact`` and the run's
+   dictionaries, :mod:`truss_des.db.compact`), already built, into the same schema, in the same process
+   (target: writer >= 80% of raw); both rates count fired rules (a compact row holds up to two);
+2. bytes per fired-rule row on disk (the compact tables' pages, and the whole file);
 3. wall time of a default learning run with the trace stored versus not stored (target: <= 20%), with
    the in-process writer and with the background writer process (``open_store(..., background=True)``,
    what ``truss-des run`` uses), the three interleaved in each repetition so both modes see the same
@@ -31,9 +32,13 @@ from pathlib import Path
 
 from truss_des.config import build_config
 from truss_des.db.store import open_store
-from truss_des.db.writer import FIRED_COLUMNS, ITERATION_COLUMNS, fired_rows, iteration_row
+from truss_des.db import compact
+from truss_des.db.writer import ITERATION_COLUMNS, iteration_row
 from truss_des.runner import execute
 from truss_des.sim.learner import learn
+
+
+CPU_RATES: dict[str, list[float]] = {}  # the same rates by CPU time: what a machine busy with other work hides
 
 
 def fresh_store(directory: Path, name: str):
@@ -45,13 +50,14 @@ def writer_rate(records, directory: Path, tag: str) -> tuple[float, int, Path]:
     config = build_config({})
     store = fresh_store(directory, f"writer-{tag}.db")
     run_id = store.begin_run(config)
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     for record in records:
         store.add_iteration(run_id, record)
     store.flush()
-    elapsed = time.perf_counter() - started
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
     store.close()
     rows = sum(r.fired_count for r in records)
+    CPU_RATES.setdefault("writer", []).append(rows / cpu)
     return rows / elapsed, rows, directory / f"writer-{tag}.db"
 
 
@@ -60,7 +66,7 @@ def raw_rate(records, directory: Path, tag: str) -> float:
     path = directory / f"raw-{tag}.db"
     fresh_store(directory, path.name).close()  # same schema, pragmas and journal mode
     iterations = [iteration_row(1, r) for r in records]
-    fired = [row for r in records for row in fired_rows(1, r)]
+    encoded = compact_rows(1, records)
     connection = sqlite3.connect(path, isolation_level=None)
     connection.execute("PRAGMA synchronous = NORMAL")
     connection.execute("PRAGMA foreign_keys = ON")
@@ -68,21 +74,37 @@ def raw_rate(records, directory: Path, tag: str) -> float:
                        " max_steps, max_iterations, triangles, bay_capacity, config, config_fingerprint,"
                        " package_version, started_at) VALUES (1, 'running', 'e', 5, 0, 1, 0.5, 'every_step',"
                        " 'paper', 20, 500, 500, 6, 3, '{}', 'x', 'x', '2024-01-01')")
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     connection.execute("BEGIN IMMEDIATE")
     connection.executemany(f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
                            f"({', '.join('?' * len(ITERATION_COLUMNS))})", iterations)
-    connection.executemany(f"INSERT INTO fired_rules ({', '.join(FIRED_COLUMNS)}) VALUES "
-                           f"({', '.join('?' * len(FIRED_COLUMNS))})", fired)
+    insert_compact(connection, encoded)
     connection.execute("COMMIT")
-    elapsed = time.perf_counter() - started
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
     connection.close()
-    return len(fired) / elapsed
+    CPU_RATES.setdefault("raw", []).append(sum(r.fired_count for r in records) / cpu)
+    return sum(r.fired_count for r in records) / elapsed
+
+
+def compact_rows(run_id: int, records) -> compact.Encoded:
+    """The run's fired rules as the writer would store them (built once, outside any timing)."""
+    return compact.encode(run_id, [(r.number, r.fired_columns) for r in records], compact.RunValues())
+
+
+def insert_compact(connection, encoded: compact.Encoded) -> None:
+    for table, columns, rows in ((compact.STRENGTHS_TABLE, compact.VALUE_COLUMNS, encoded.strengths),
+                                 (compact.DELTAS_TABLE, compact.VALUE_COLUMNS, encoded.deltas),
+                                 (compact.COMPACT_TABLE, compact.COMPACT_COLUMNS, encoded.compact),
+                                 (compact.WIDE_TABLE, compact.WIDE_COLUMNS, encoded.wide)):
+        if rows:
+            connection.executemany(f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
+                                   f"({', '.join('?' * len(columns))})", rows)
 
 
 def bytes_per_row(path: Path) -> float:
     connection = sqlite3.connect(path)
-    pages = connection.execute("SELECT SUM(pgsize) FROM dbstat WHERE name IN ('fired_rules')").fetchone()[0] \
+    pages = connection.execute("SELECT SUM(pgsize) FROM dbstat WHERE name IN ('fired_compact', 'fired_rules_wide',"
+                               " 'strength_values', 'delta_values')").fetchone()[0] \
         if _has_dbstat(connection) else None
     count = connection.execute("SELECT COUNT(*) FROM fired_rules").fetchone()[0]
     connection.close()
@@ -124,13 +146,12 @@ def run_overhead(directory: Path, repeat: int) -> tuple[dict[str, list[float]], 
 def big_database(records, directory: Path, target_rows: int) -> tuple[Path, int, float]:
     path = directory / "big.db"
     fresh_store(directory, path.name).close()
-    base_fired = [row[1:] for r in records for row in fired_rows(0, r)]
+    base = compact_rows(0, records)
     base_iterations = [row[1:] for row in (iteration_row(0, r) for r in records)]
+    per_run = sum(r.fired_count for r in records)
     connection = sqlite3.connect(path, isolation_level=None)
     connection.execute("PRAGMA synchronous = OFF")
     connection.execute("PRAGMA foreign_keys = OFF")
-    insert_fired = (f"INSERT INTO fired_rules ({', '.join(FIRED_COLUMNS)}) VALUES "
-                    f"({', '.join('?' * len(FIRED_COLUMNS))})")
     insert_iter = (f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
                    f"({', '.join('?' * len(ITERATION_COLUMNS))})")
     started = time.perf_counter()
@@ -144,36 +165,40 @@ def big_database(records, directory: Path, target_rows: int) -> tuple[Path, int,
                            " 1, 0.5, 'every_step', 'paper', 20, 500, 500, 6, 3, '{}', 'x', 'x', '2024-01-01')",
                            (run_id, run_id))
         connection.executemany(insert_iter, [(run_id, *row) for row in base_iterations])
-        connection.executemany(insert_fired, [(run_id, *row) for row in base_fired])
-        total += len(base_fired)
+        insert_compact(connection, compact.Encoded(*([(run_id, *row[1:]) for row in rows] for rows in (
+            base.compact, base.wide, base.strengths, base.deltas))))
+        total += per_run
     connection.execute("COMMIT")
     connection.close()
     return path, total, time.perf_counter() - started
 
 
-def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tuple[float, float, float, int]:
-    """Median, 95th percentile and first (cold page cache of a fresh connection) fetch time, in ms."""
+def fetch_time(path: Path, runs: int, iterations: int, samples: int = 200) -> tuple[float, float, float, int, float]:
+    """Median, 95th percentile and first (cold page cache of a fresh connection) fetch time, in ms, and the
+    median CPU time of a fetch (what the fetch costs when the machine is busy with other work)."""
     connection = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    times, count = [], 0
+    times, cpus, count = [], [], 0
     step = max(1, runs // 20)
     for k in range(samples):
         run_id = 1 + (k * step) % runs
         iteration = 1 + (k * 7919) % iterations
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         rows = connection.execute("SELECT * FROM fired_rules WHERE run_id = ? AND iteration = ?",
                                   (run_id, iteration)).fetchall()
         times.append(time.perf_counter() - started)
+        cpus.append(time.process_time() - cpu)
         count = len(rows)
     connection.close()
     ordered = sorted(times)
     return (statistics.median(times) * 1000, ordered[int(0.95 * (len(ordered) - 1))] * 1000, times[0] * 1000,
-            count)
+            count, statistics.median(cpus) * 1000)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rows", type=int, default=10_000_000, help="fired-rule rows of the big database")
+    parser.add_argument("--rows", type=int, default=10_000_000, help="fired-rule rows of the big database (0: no fetch figure)")
     parser.add_argument("--repeat", type=int, default=3, help="timed repetitions (best reported)")
+    parser.add_argument("--skip-runs", action="store_true", help="leave out 3. (the learning runs' overhead)")
     args = parser.parse_args()
     config = build_config({})
     records, _ = learn(config)
@@ -186,27 +211,40 @@ def main() -> None:
             raws.append(raw_rate(records, directory, str(k)))
         best_ours, best_raw = max(ours), max(raws)
         print(f"trace writer        : {best_ours:12,.0f} rows/s  (records -> rows -> multi-row executemany, {rows:,} rows)")
-        print(f"raw sqlite3         : {best_raw:12,.0f} rows/s  (executemany of pre-built rows, same schema)")
-        print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%)")
-        print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_rules b-tree pages / rows; "
-              f"whole file {path.stat().st_size / rows:.1f})")
-        runs, lifetimes, fired = run_overhead(directory, args.repeat)
-        plain = min(runs["plain"])
-        print(f"run without store   : {plain:12.3f} s   (default configuration, {fired:,} fired rules; best of "
-              f"{args.repeat}, median {statistics.median(runs['plain']):.3f} s)")
-        for mode in ("in-process", "background"):
-            best, median = min(runs[mode]), statistics.median(runs[mode])
-            print(f"run, {mode + ' writer':18s}: {best:8.3f} s   overhead {best / plain - 1:4.0%} best, "
-                  f"{median / statistics.median(runs['plain']) - 1:4.0%} median  (target <= 20%; open + close "
-                  f"{min(lifetimes[mode]):.3f} s)")
-        started = time.perf_counter()
-        big, total, build = big_database(records, directory, args.rows)
-        runs = -(-total // sum(r.fired_count for r in records))
-        print(f"big database        : {total:,} fired-rule rows in {runs} runs, built by raw executemany "
-              f"in {build:.0f} s in a temp dir ({os.path.getsize(big) / 1e6:,.0f} MB)")
-        median, p95, first, count = fetch_time(big, runs, len(records))
-        print(f"fetch one iteration : {median:12.2f} ms median, {p95:.2f} ms p95, {first:.2f} ms first (cold)"
-              f"  (~{count} rows; target < 10 ms)")
+        print(f"raw sqlite3         : {best_raw:12,.0f} rows/s  (executemany of the pre-built compact rows, "
+              "same schema)")
+        print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%; by CPU time "
+              f"{max(CPU_RATES['writer']) / max(CPU_RATES['raw']):.0%}: writer {max(CPU_RATES['writer']):,.0f}, raw "
+              f"{max(CPU_RATES['raw']):,.0f} rows per CPU second)  [load {' / '.join(f'{x:.1f}' for x in os.getloadavg())}]")
+        print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_compact, fired_rules_wide and "
+              f"dictionary b-tree pages / rows; whole file {path.stat().st_size / rows:.1f})")
+        if not args.skip_runs:
+            report_runs(directory, args.repeat)
+        if args.rows:
+            fetch_report(records, directory, args.rows)
+
+
+def report_runs(directory: Path, repeat: int) -> None:
+    runs, lifetimes, fired = run_overhead(directory, repeat)
+    plain = min(runs["plain"])
+    print(f"run without store   : {plain:12.3f} s   (default configuration, {fired:,} fired rules; best of "
+          f"{repeat}, median {statistics.median(runs['plain']):.3f} s)")
+    for mode in ("in-process", "background"):
+        best, median = min(runs[mode]), statistics.median(runs[mode])
+        print(f"run, {mode + ' writer':18s}: {best:8.3f} s   overhead {best / plain - 1:4.0%} best, "
+              f"{median / statistics.median(runs['plain']) - 1:4.0%} median  (target <= 20%; open + close "
+              f"{min(lifetimes[mode]):.3f} s)")
+
+
+def fetch_report(records, directory: Path, rows: int) -> None:
+    big, total, build = big_database(records, directory, rows)
+    runs = -(-total // sum(r.fired_count for r in records))
+    print(f"big database        : {total:,} fired-rule rows in {runs} runs, built by raw executemany "
+          f"in {build:.0f} s in a temp dir ({os.path.getsize(big) / 1e6:,.0f} MB)")
+    median, p95, first, count, cpu = fetch_time(big, runs, len(records))
+    print(f"fetch one iteration : {median:12.2f} ms median, {p95:.2f} ms p95, {first:.2f} ms first (cold), "
+          f"{cpu:.2f} ms CPU median  (~{count} rows, through the view fired_rules; target < 10 ms)  "
+          f"[load {' / '.join(f'{x:.1f}' for x in os.getloadavg())}]")
 
 
 if __name__ == "__main__":

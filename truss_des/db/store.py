@@ -40,11 +40,14 @@ from truss_des.db.models import (
     RUN_STATUSES,
     Deadlock,
     DeadlockWait,
+    DeltaValue,
     Fault,
-    FiredRule,
+    FiredCompact,
+    FiredRuleWide,
     Iteration,
     Run,
     RuleStrength,
+    StrengthValue,
     Sweep,
 )
 from truss_des.db.writer import TraceWriter
@@ -315,7 +318,8 @@ class RunStore:
 
 def delete_run(conn: Connection, run_id: int) -> None:
     """Remove a run and every row that belongs to it, children first (no reliance on cascades)."""
-    for model in (Fault, DeadlockWait, Deadlock, FiredRule, Iteration, RuleStrength):
+    for model in (Fault, DeadlockWait, Deadlock, FiredCompact, FiredRuleWide, StrengthValue, DeltaValue,
+                  Iteration, RuleStrength):
         conn.execute(delete(model).where(model.run_id == run_id))
     conn.execute(delete(Run).where(Run.id == run_id))
 
