@@ -8,6 +8,7 @@ import typer
 from truss_des.cli import audit as audit_command
 from truss_des.cli import db as db_command
 from truss_des.cli import query as query_command
+from truss_des.cli import replay as replay_command
 from truss_des.cli import report as report_command
 from truss_des.cli import run as run_command
 from truss_des.cli import sweep as sweep_command
@@ -38,6 +39,7 @@ app.command("query", cls=query_command.QueryCommand)(query_command.query)
 app.add_typer(db_command.app, name="db")
 app.command("sweep")(sweep_command.sweep)
 app.command("audit")(audit_command.audit)
+app.command("replay")(replay_command.replay)
 app.command("report")(report_command.report)
 
 

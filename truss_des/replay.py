@@ -1,0 +1,532 @@
+"""Replay: a stored run's trace recomputed from its configuration and seed, checked against what is stored.
+
+A run is a function of its configuration and seed (:mod:`truss_des.sim.learner`), so the fired rules a
+run stored at ``--trace iterations`` or ``outcomes`` left out can be had later, exactly: simulate the run
+again and take them from the records. Two callers:
+
+* :func:`replay_run` (``truss-des replay``) stores them: for iterations A..B (default: all) the rows
+  ``--trace full`` would have stored — the fired rules, and for a run stored at ``outcomes`` the deadlock
+  and wait rows too — through the writer every run uses (:func:`truss_des.db.writer.write_entries`).
+* :func:`replay_iteration` and :func:`replay_deadlocks` (``truss-des audit``) keep them in memory: the
+  audit opens the database read-only.
+
+"The same run" is checked, never assumed. Before anything is simulated, the stored configuration must
+give the stored fingerprint (which holds the model revision and the content of any rule file) and the
+stored rule table's initial strengths. While simulating, every iteration up to the last one asked for —
+the ones before the range too, which must be simulated anyway — must give exactly its stored iteration
+row (outcome, steps, fired_count, deadlock kind and sub-kind, beams placed, vertices connected) and,
+where stored, its deadlock and wait rows; a replay that reaches the run's last iteration also checks
+where the run stopped (convergence, freezing) and its final strengths. The first difference stops the
+replay with :class:`ReplayMismatch`, naming the iteration and what differs, before anything is written.
+
+The simulation stops at the last iteration asked for (iterations A..B need the run up to B, no further),
+and at none if every asked-for iteration has its fired rules stored already. Writing is one transaction,
+so a replay stores all its iterations or none, whatever interrupts it.
+
+This module is pure of the command line: :mod:`truss_des.cli.replay` parses, calls :func:`replay_run`
+and prints. :func:`first_difference` and :func:`iteration_differences` are pure functions (rows in,
+a difference or None out).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any
+
+from sqlalchemy import Connection, delete, func, select, update
+
+from truss_des.config import Config, ConfigError, build_config
+from truss_des.db.database import Database, Target, reading
+from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
+from truss_des.db.writer import (
+    DEADLOCK_COLUMNS,
+    FIRED_COLUMNS,
+    ITERATION_COLUMNS,
+    WAIT_COLUMNS,
+    TraceWriter,
+    deadlock_rows,
+    fired_rows,
+    iteration_row,
+    write_entries,
+)
+from truss_des.errors import StoreError
+from truss_des.sim.learner import LearningRun
+from truss_des.sim.records import IterationRecord
+from truss_des.trace import stored_level
+from truss_des.vocabulary import TraceLevel
+
+# columns a row stored before the schema revision that added them holds as NULL: NULL matches anything
+_LENIENT = frozenset({"deadlock_subkind", "subkind"})
+# statuses whose stored iterations are final (a `running` run may still be written by another process)
+REPLAYABLE = ("complete", "interrupted", "failed")
+# entries written per write_entries call inside the one transaction (bounds the rows built at once)
+BATCH_ROWS = 50_000
+
+StoredRule = namedtuple("StoredRule", "hosv rule_id condition action initial_strength final_strength")
+FiredRow = namedtuple("FiredRow", FIRED_COLUMNS)
+DeadlockRow = namedtuple("DeadlockRow", DEADLOCK_COLUMNS)
+WaitRow = namedtuple("WaitRow", WAIT_COLUMNS)
+
+
+class ReplayRequestError(ConfigError):
+    """What was asked cannot be replayed as asked: no such run, a range outside its iterations, a malformed
+    range, a run still ``running`` (a usage error, exit code 2; the message says what is there)."""
+
+
+class ReplayMismatch(StoreError):
+    """The stored run cannot be reproduced here: its configuration no longer builds or gives another
+    fingerprint, or the re-simulation differs from a stored iteration (exit code 3; nothing was written)."""
+
+
+# -- what is stored ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class StoredRun:
+    """The ``runs`` row of the run to replay: what rebuilds it and what says who computed it."""
+
+    id: int
+    status: str
+    config: dict
+    fingerprint: str
+    package_version: str
+    git_commit: str | None
+    trace_level: str | None
+    iterations: int  # iteration rows stored (1..iterations: stored batches hold whole iterations, in order)
+    convergence_iteration: int | None
+    frozen_at: int | None
+
+
+@dataclass
+class StoredTrace:
+    """What is stored of iterations 1..``last`` of a run, as the writer's row tuples (for the comparison)."""
+
+    iterations: dict[int, tuple] = field(default_factory=dict)  # number -> ITERATION_COLUMNS row
+    deadlocks: dict[int, tuple] = field(default_factory=dict)  # number -> DEADLOCK_COLUMNS row
+    waits: dict[int, list[tuple]] = field(default_factory=dict)  # number -> WAIT_COLUMNS rows by HOSV
+    fired: dict[int, int] = field(default_factory=dict)  # number -> fired-rule rows stored (absent: none)
+    rules: list[StoredRule] = field(default_factory=list)
+
+
+def stored_run(conn: Connection, run_id: int) -> StoredRun:
+    """The run's row, or :class:`ReplayRequestError` naming the runs the database holds."""
+    runs = Run.__table__
+    row = conn.execute(select(runs.c.id, runs.c.status, runs.c.config, runs.c.config_fingerprint,
+                              runs.c.package_version, runs.c.git_commit, runs.c.trace_level,
+                              runs.c.convergence_iteration, runs.c.frozen_at).where(runs.c.id == run_id)).first()
+    if row is None:
+        low, high, count = conn.execute(select(func.min(runs.c.id), func.max(runs.c.id), func.count())).one()
+        there = "no runs" if not count else f"{count} run{'s' if count != 1 else ''} (ids {low}–{high})"
+        raise ReplayRequestError(f"no run {run_id} in this database; it holds {there}")
+    its = Iteration.__table__
+    count = conn.scalar(select(func.count()).select_from(its).where(its.c.run_id == run_id)) or 0
+    return StoredRun(id=row.id, status=row.status, config=row.config or {}, fingerprint=row.config_fingerprint,
+                     package_version=row.package_version, git_commit=row.git_commit, trace_level=row.trace_level,
+                     iterations=count, convergence_iteration=row.convergence_iteration, frozen_at=row.frozen_at)
+
+
+def stored_trace(conn: Connection, run_id: int, last: int) -> StoredTrace:
+    """Iteration, deadlock, wait and rule rows of iterations 1..``last``, and how many fired rows each has.
+
+    Fired rules are only counted (through the ``fired_rules`` table or view, whatever stores them)."""
+    its, heads, waits, fired = Iteration.__table__, Deadlock.__table__, DeadlockWait.__table__, FiredRule.__table__
+    trace = StoredTrace()
+    query = select(*(its.c[name] for name in ITERATION_COLUMNS)).where(its.c.run_id == run_id, its.c.number <= last)
+    trace.iterations = {row[1]: tuple(row) for row in conn.execute(query)}
+    query = select(*(heads.c[name] for name in DEADLOCK_COLUMNS)).where(heads.c.run_id == run_id,
+                                                                        heads.c.iteration <= last)
+    trace.deadlocks = {row[1]: tuple(row) for row in conn.execute(query)}
+    query = (select(*(waits.c[name] for name in WAIT_COLUMNS))
+             .where(waits.c.run_id == run_id, waits.c.iteration <= last).order_by(waits.c.iteration, waits.c.hosv))
+    for row in conn.execute(query):
+        trace.waits.setdefault(row[1], []).append(tuple(row))
+    query = (select(fired.c.iteration, func.count()).where(fired.c.run_id == run_id, fired.c.iteration <= last)
+             .group_by(fired.c.iteration))
+    trace.fired = {number: count for number, count in conn.execute(query)}
+    rules = RuleStrength.__table__
+    query = select(rules.c.hosv, rules.c.rule_id, rules.c.condition, rules.c.action, rules.c.initial_strength,
+                   rules.c.final_strength).where(rules.c.run_id == run_id).order_by(rules.c.hosv, rules.c.rule_id)
+    trace.rules = [StoredRule(*row) for row in conn.execute(query)]
+    return trace
+
+
+def has_trace(trace: StoredTrace, number: int) -> bool:
+    """Whether iteration ``number`` has its fired rules stored (all of them; :func:`check_whole` refuses part)."""
+    return trace.fired.get(number, 0) > 0 or trace.iterations[number][4] == 0  # fired_count 0: nothing to store
+
+
+def check_whole(trace: StoredTrace, numbers: Sequence[int], run_id: int) -> None:
+    """Refuse a database where an iteration has some but not all of its fired rules (never written so)."""
+    for number in numbers:
+        have, want = trace.fired.get(number, 0), trace.iterations[number][4]
+        if 0 < have != want:
+            raise ReplayMismatch(f"iteration {number} of run {run_id} has {have} of its {want} fired rules stored: "
+                                 "the database was changed by hand; nothing was written")
+
+
+# -- ranges -----------------------------------------------------------------------------------------
+
+def parse_iterations(text: str | None) -> tuple[int, int] | None:
+    """``--iterations``: ``A-B`` (A ≤ B) or ``N`` (just N), whole numbers from 1; None (all) when not given."""
+    if text is None:
+        return None
+    parts = text.strip().split("-")
+    bad = ReplayRequestError(f"--iterations: expected A-B (whole numbers, 1 ≤ A ≤ B) or N, got {text!r}; "
+                             "e.g. --iterations 1-100 or --iterations 37")
+    if len(parts) not in (1, 2) or not all(part.strip().isdigit() for part in parts):
+        raise bad
+    first, last = int(parts[0]), int(parts[-1])
+    if first < 1 or last < first:
+        raise bad
+    return first, last
+
+
+def check_range(run: StoredRun, wanted: tuple[int, int] | None) -> tuple[int, int]:
+    """The iterations to replay: ``wanted`` within the run's stored ones, or all of them."""
+    if run.status not in REPLAYABLE:
+        raise ReplayRequestError(
+            f"run {run.id} is {run.status!r}: another process may still be storing it (or it died; the next "
+            f"sweep computes it again); replay a run that is {', '.join(REPLAYABLE[:-1])} or {REPLAYABLE[-1]}")
+    if run.iterations == 0:
+        raise ReplayRequestError(f"run {run.id} has no stored iterations (status {run.status}): nothing to replay")
+    if wanted is None:
+        return 1, run.iterations
+    first, last = wanted
+    if last > run.iterations:
+        raise ReplayRequestError(f"run {run.id} has iterations 1–{run.iterations} (status {run.status}); "
+                                 f"--iterations {first}-{last} goes beyond them")
+    return first, last
+
+
+# -- the comparison (pure) --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Difference:
+    """The first thing a re-simulated iteration does differently from what is stored."""
+
+    iteration: int
+    what: str  # e.g. "steps", "deadlock reason", "wait of HOSV 3: since"
+    stored: Any
+    replayed: Any
+
+    def __str__(self) -> str:
+        return f"iteration {self.iteration}: {self.what} stored {self.stored!r}, re-simulated {self.replayed!r}"
+
+
+def first_difference(columns: Sequence[str], stored: Sequence[Any], replayed: Sequence[Any]) -> tuple[str, Any, Any] | None:
+    """The first column where two rows of the same table differ, as (column, stored, replayed), or None.
+
+    A NULL stored in a column added by a later schema revision (``deadlock_subkind``, ``subkind``) matches
+    anything: the row was stored before the column existed."""
+    for name, have, got in zip(columns, stored, replayed, strict=True):
+        if have is None and name in _LENIENT:
+            continue
+        if have != got:
+            return name, have, got
+    return None
+
+
+def iteration_differences(trace: StoredTrace, record: IterationRecord, run_id: int) -> Difference | None:
+    """Where the re-simulated ``record`` differs from its stored rows: the iteration row (every column but
+    the SimPy event count, which is kept only by the benchmarks' counting runs), then the deadlock and wait
+    rows if they are stored; None when it is the stored iteration."""
+    number = record.number
+    stored = trace.iterations.get(number)
+    if stored is None:
+        return Difference(number, "iteration row", None, "an iteration")
+    keep = [k for k, name in enumerate(ITERATION_COLUMNS) if name != "simpy_events"]
+    found = first_difference([ITERATION_COLUMNS[k] for k in keep], [stored[k] for k in keep],
+                             [iteration_row(run_id, record)[k] for k in keep])
+    if found is not None:
+        return Difference(number, *found)
+    head = trace.deadlocks.get(number)
+    if head is None:
+        return None  # not stored (level outcomes); the iteration row's deadlock kind matched above
+    heads, waits = deadlock_rows(run_id, record)
+    if not heads:
+        return Difference(number, "deadlock", "a deadlock", None)
+    found = first_difference(DEADLOCK_COLUMNS, head, heads[0])
+    if found is not None:
+        return Difference(number, f"deadlock {found[0]}", found[1], found[2])
+    have = trace.waits.get(number, [])
+    if len(have) != len(waits):
+        return Difference(number, "deadlock waits", len(have), len(waits))
+    for old, new in zip(have, sorted(waits, key=lambda w: w[2])):
+        found = first_difference(WAIT_COLUMNS, old, new)
+        if found is not None:
+            return Difference(number, f"wait of HOSV {old[2]}: {found[0]}", found[1], found[2])
+    return None
+
+
+def rules_difference(stored: Sequence[StoredRule], run: LearningRun, *, final: bool) -> Difference | None:
+    """The stored rule table against the rebuilt agents: conditions, actions and initial strengths (before
+    any iteration), or the final strengths (``final``: after the run's last iteration). None: no rows stored."""
+    if not stored:
+        return None
+    built = run.rules()
+    if len(built) != len(stored):
+        return Difference(0, "rule table rows", len(stored), len(built))
+    for old, new in zip(stored, built):
+        key = f"HOSV {old.hosv} rule {old.rule_id}"
+        pairs = ([("final strength", old.final_strength, new.final_strength)] if final else
+                 [("rule", (old.hosv, old.rule_id, old.condition, old.action), (new.hosv, new.rule_id,
+                                                                            new.condition, new.action)),
+                  ("initial strength", old.initial_strength, new.initial_strength)])
+        for what, have, got in pairs:
+            if have != got:
+                return Difference(run.iterations, f"{key}: {what}", have, got)
+    return None
+
+
+# -- re-simulating ----------------------------------------------------------------------------------
+
+def build_stored_config(run: StoredRun) -> Config:
+    """The run's configuration as this version builds it, refused unless it gives the stored fingerprint."""
+    try:
+        config = build_config(dict(run.config))
+    except ConfigError as exc:
+        raise ReplayMismatch(f"run {run.id} cannot be replayed: this version does not accept its stored configuration "
+                             f"({exc}); {_provenance(run)}") from None
+    except Exception as exc:  # noqa: BLE001 - a rule file that cannot be read, say
+        raise ReplayMismatch(f"run {run.id} cannot be replayed: its configuration does not build here ({exc}); "
+                             f"{_provenance(run)}") from None
+    try:
+        now = config.fingerprint()
+    except OSError as exc:
+        raise ReplayMismatch(f"run {run.id} cannot be replayed: {exc}") from None
+    if now != run.fingerprint:
+        raise ReplayMismatch(
+            f"run {run.id} cannot be replayed: its stored configuration gives fingerprint {now} here, it was stored "
+            f"with {run.fingerprint} — computed at another model revision or with a rule file that changed since; "
+            f"{_provenance(run)}; nothing was written")
+    return config
+
+
+def resimulate(run: StoredRun, trace: StoredTrace, last: int, *,
+               on_record: Callable[[IterationRecord, LearningRun], None] | None = None,
+               stop: Any = None) -> Iterator[IterationRecord]:
+    """Iterations 1..``last`` of the run simulated again, each checked against ``trace`` before it is yielded.
+
+    Raises :class:`ReplayMismatch` at the first difference (or when the re-simulated run stops before
+    ``last``); ``stop`` (a :class:`~truss_des.stopping.Stopper`) interrupts it between iterations."""
+    config = build_stored_config(run)
+    try:
+        learning = LearningRun(config)
+    except ConfigError as exc:
+        raise ReplayMismatch(f"run {run.id} cannot be replayed: {exc}; {_provenance(run)}") from None
+    found = rules_difference(trace.rules, learning, final=False)
+    if found is not None:
+        raise _mismatch(run, found, "its rule table")
+    for record in learning:
+        if stop is not None:
+            stop.raise_if_requested()
+        found = iteration_differences(trace, record, run.id)
+        if found is not None:
+            raise _mismatch(run, found)
+        if on_record is not None:
+            on_record(record, learning)
+        yield record
+        if record.number == last:
+            if last == run.iterations and run.status == "complete":
+                _check_end(run, trace, learning)
+            return
+    raise _mismatch(run, Difference(learning.iterations + 1, "iteration", "stored",
+                                    f"none: the run stops after iteration {learning.iterations}"))
+
+
+def _check_end(run: StoredRun, trace: StoredTrace, learning: LearningRun) -> None:
+    """A complete run replayed to its last iteration: it must stop there, as stored, with the stored strengths."""
+    budget = learning.config.convergence.max_iterations
+    stops = learning.converged_at is not None or learning.frozen_at is not None or learning.iterations >= budget
+    for what, have, got in (("convergence iteration", run.convergence_iteration, learning.converged_at),
+                            ("frozen at", run.frozen_at, learning.frozen_at),
+                            ("the run's end", "stopped", "stopped" if stops else "goes on")):
+        if have != got:
+            raise _mismatch(run, Difference(learning.iterations, what, have, got))
+    found = rules_difference(trace.rules, learning, final=True)
+    if found is not None:
+        raise _mismatch(run, found, "its final strengths")
+
+
+def _version(name: str) -> str:
+    try:
+        return version(name)
+    except PackageNotFoundError:  # pragma: no cover - not installed
+        return "unknown"
+
+
+def _provenance(run: StoredRun) -> str:
+    from truss_des.db.store import git_commit, package_version
+
+    stored = f"truss-des {run.package_version}" + (f" (commit {run.git_commit[:10]})" if run.git_commit else "")
+    here = f"truss-des {package_version()}" + (f" (commit {git_commit()[:10]})" if git_commit() else "")
+    return (f"it was stored by {stored}; this is {here} with simpy {_version('simpy')} and numpy {_version('numpy')}"
+            if stored != here else f"it was stored by this version ({here})")
+
+
+def _mismatch(run: StoredRun, found: Difference, where: str = "") -> ReplayMismatch:
+    stored_by_this = _provenance(run).startswith("it was stored by this version")
+    cause = ("the stored rows were changed after the run was stored, or a package the simulation uses (simpy, "
+             "numpy) computes differently here than when it was stored" if stored_by_this else
+             "the model or a package the simulation uses (simpy, numpy) computes differently in this version; "
+             "replay it with the version that stored it")
+    what = f" ({where})" if where else ""
+    return ReplayMismatch(f"run {run.id} does not replay: {found}{what}. A run is a function of its configuration "
+                          f"and seed, so the likely cause: {cause}; {_provenance(run)}. Nothing was written")
+
+
+# -- replaying into the database (truss-des replay) ---------------------------------------------------
+
+@dataclass(frozen=True)
+class ReplayResult:
+    run_id: int
+    first: int
+    last: int
+    replayed: tuple[int, ...]  # iterations whose rows were written
+    skipped: tuple[int, ...]  # iterations in the range whose fired rules were stored already
+    simulated: int  # iterations simulated (1..the last one needed; 0 when nothing was missing)
+    fired_rows: int  # fired-rule rows written
+    deadlock_rows: int  # deadlocks that were not stored before (a run stored at `outcomes` had none)
+    trace_level: str  # the run's trace level afterwards
+
+
+Progress = Callable[[str, int, int], None]  # (phase "simulating" or "writing", done, total)
+
+
+def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None = None, *,
+               progress: Progress | None = None, stop: Any = None) -> ReplayResult:
+    """Store the rows ``--trace full`` would have stored for iterations ``iterations`` (A, B) of run ``run_id``
+    (default: all), checking first that the re-simulation is the stored run; see the module docstring.
+
+    Raises :class:`ReplayRequestError` (exit 2) for a request the database cannot answer and
+    :class:`ReplayMismatch` (exit 3) when the run does not replay; StoreError when the database cannot be
+    read or written. Nothing is written unless every asked-for iteration is written."""
+    database = Database.of(target)
+    with reading(database) as conn:
+        run = stored_run(conn, run_id)
+        first, last = check_range(run, iterations)
+        trace = stored_trace(conn, run_id, last)
+    numbers = range(first, last + 1)
+    check_whole(trace, numbers, run_id)
+    skipped = tuple(n for n in numbers if has_trace(trace, n))
+    todo = [n for n in numbers if not has_trace(trace, n)]
+    if not todo:
+        return ReplayResult(run_id, first, last, (), skipped, 0, 0, 0, stored_level(run.trace_level))
+    needed, wanted = todo[-1], set(todo)
+    writer = TraceWriter(trace=TraceLevel.FULL.value)  # what `--trace full` stores of each record
+    for record in resimulate(run, trace, needed, stop=stop):
+        if record.number in wanted:
+            writer.add(run_id, record)
+        if progress is not None:
+            progress("simulating", record.number, needed)
+    fired, heads, level = _write(database, run, todo, writer.entries(), trace.deadlocks, progress)
+    return ReplayResult(run_id, first, last, tuple(todo), skipped, needed, fired, heads, level)
+
+
+def _write(database: Database, run: StoredRun, todo: list[int], entries: list, already: dict,
+           progress: Progress | None) -> tuple[int, int, str]:
+    """One transaction: the iterations' stored rows are replaced by the re-simulated ones, which equal them
+    (checked), plus their fired rules — all through :func:`write_entries`, the writer of every run.
+
+    ``write_entries`` writes whole iterations (their row, fired rules, deadlock and waits), so the rows of
+    ``todo`` that are stored (the iteration rows; the deadlock and wait rows at level ``iterations``) are
+    deleted first, children first, and written again with the rest: nothing of another iteration is
+    touched, and the fired rules of ``todo`` are checked to be still absent under the write lock. Once
+    every iteration of the run has its fired rules, its ``trace_level`` becomes ``full``: it then holds
+    exactly what a run stored in full holds. Returns the fired rows written, the deadlocks that were not
+    stored before (level ``outcomes``) and the run's level afterwards."""
+    its, heads, waits, fired = Iteration.__table__, Deadlock.__table__, DeadlockWait.__table__, FiredRule.__table__
+    runs = Run.__table__
+    wanted = set(todo)
+    with database.connect(check_schema=True, doing="storing the replayed trace in") as conn, conn.begin():
+        conn.execute(select(runs.c.id).where(runs.c.id == run.id).with_for_update())  # one replay of a run at a time
+        present = conn.scalars(select(fired.c.iteration).where(
+            fired.c.run_id == run.id, fired.c.iteration.between(todo[0], todo[-1])).group_by(fired.c.iteration))
+        if wanted.intersection(present):
+            raise StoreError(f"run {run.id}: another replay stored fired rules of these iterations meanwhile; "
+                             "nothing was written, run the command again")
+        for start in range(0, len(todo), 500):
+            chunk = todo[start:start + 500]
+            for table, column in ((waits, waits.c.iteration), (heads, heads.c.iteration), (its, its.c.number)):
+                conn.execute(delete(table).where(table.c.run_id == run.id, column.in_(chunk)))
+        written = done = rows = 0
+        batch: list = []
+        for entry in entries:
+            batch.append(entry)
+            rows += len(entry[1][0]) if entry[1] else 1
+            if rows >= BATCH_ROWS or entry is entries[-1]:
+                written += write_entries(conn, batch)
+                done += len(batch)
+                batch, rows = [], 0
+                if progress is not None:
+                    progress("writing", done, len(entries))
+        level = stored_level(run.trace_level)
+        if level != TraceLevel.FULL.value and not _iterations_without_trace(conn, run.id):
+            conn.execute(update(runs).where(runs.c.id == run.id).values(trace_level=TraceLevel.FULL.value))
+            level = TraceLevel.FULL.value
+    return written, sum(len(entry[2]) for entry in entries if entry[0][1] not in already), level
+
+
+def _iterations_without_trace(conn: Connection, run_id: int) -> int:
+    """The run's iterations that fired rules but have none stored."""
+    its, fired = Iteration.__table__, FiredRule.__table__
+    stored = select(fired.c.iteration).where(fired.c.run_id == its.c.run_id, fired.c.iteration == its.c.number)
+    return conn.scalar(select(func.count()).select_from(its).where(
+        its.c.run_id == run_id, its.c.fired_count > 0, ~stored.exists())) or 0
+
+
+# -- replaying in memory (truss-des audit) ------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ReplayedIteration:
+    """One iteration's rows as :mod:`truss_des.audit.load` reads them, re-simulated instead of read."""
+
+    head: DeadlockRow | None
+    waits: list[WaitRow]
+    fired: list[FiredRow]
+    strengths: dict[tuple[int, int], float]  # (hosv, rule_id) -> strength at the start of the iteration
+
+
+def replay_iteration(conn: Connection, run_id: int, number: int) -> ReplayedIteration:
+    """Iteration ``number`` of the run simulated again (1..number, each checked against what is stored),
+    with its fired rules, deadlock, waits and every rule's strength when it began; nothing is written."""
+    run = stored_run(conn, run_id)
+    trace = stored_trace(conn, run_id, number)
+    if number not in trace.iterations:
+        raise ReplayRequestError(f"run {run_id} has no iteration {number}")
+    before: dict[tuple[int, int], float] = {}
+
+    def remember(record: IterationRecord, learning: LearningRun) -> None:
+        if record.number == number - 1:
+            before.update(((a.id, k), s) for a in learning.agents for k, s in enumerate(a.strengths))
+
+    records = resimulate(run, trace, number, on_record=remember)
+    *_, record = records
+    if not before:  # iteration 1: the initial strengths
+        before = {(r.hosv, r.rule_id): r.initial_strength for r in LearningRun(build_stored_config(run)).rules()}
+    heads, waits = deadlock_rows(run_id, record)
+    return ReplayedIteration(head=DeadlockRow(*heads[0]) if heads else None,
+                             waits=[WaitRow(*w) for w in sorted(waits, key=lambda w: w[2])],
+                             fired=[FiredRow(*row) for row in fired_rows(run_id, record)], strengths=before)
+
+
+def replay_deadlocks(conn: Connection, run_id: int) -> tuple[list[DeadlockRow], list[WaitRow]]:
+    """Every stored iteration's deadlock and wait rows, re-simulated (a run stored at ``outcomes`` has none)."""
+    run = stored_run(conn, run_id)
+    if run.iterations == 0:
+        return [], []
+    trace = stored_trace(conn, run_id, run.iterations)
+    heads: list[DeadlockRow] = []
+    waits: list[WaitRow] = []
+    for record in resimulate(run, trace, run.iterations):
+        got, their = deadlock_rows(run_id, record)
+        heads += [DeadlockRow(*h) for h in got]
+        waits += [WaitRow(*w) for w in sorted(their, key=lambda w: w[2])]
+    return heads, waits
+
+
+__all__ = ["Difference", "ReplayMismatch", "ReplayRequestError", "ReplayResult", "ReplayedIteration", "StoredRun",
+           "StoredTrace", "check_range", "first_difference", "iteration_differences", "parse_iterations",
+           "replay_deadlocks", "replay_iteration", "replay_run", "resimulate", "stored_run", "stored_trace"]
