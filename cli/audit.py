@@ -3,7 +3,8 @@
 Thin on purpose: parse, call one function of :mod:`truss_des.audit`, print (rich text or JSON), and
 draw the Gantt chart when ``--plot`` is given. Asking about something the database does not hold
 (no such run or iteration, an iteration that did not deadlock) is a usage error, exit code 2, with
-a message that says what is there; a database that cannot be read is exit code 3.
+a message that says what is there; a database that cannot be read is exit code 3, and so is a run whose
+trace is not stored and does not replay here (:mod:`truss_des.replay`).
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ def audit(
     spans: Annotated[int, typer.Option(help="Timeline spans shown per HOSV in text output.", min=1)] = 6,
 ) -> None:
     """Explain why an iteration deadlocked: verdict, wait-for graph, timeline, fired rules and their effect.
+
+    A run stored with --trace iterations or outcomes is replayed in memory from its configuration and seed
+    for what it lacks (nothing is written); the output says so.
 
     Examples:
 

@@ -1,7 +1,9 @@
 """Explaining a deadlock from the stored history: verdict, wait-for graph, timeline, fired rules.
 
-Users audit an iteration to learn *why* the team got stuck, in the paper's terms (Fig. 7) — not to
-re-run it. Everything here is read from one run's rows (:mod:`truss_des.audit.load`) and derived:
+Users audit an iteration to learn *why* the team got stuck, in the paper's terms (Fig. 7). Everything
+here is read from one run's rows (:mod:`truss_des.audit.load`) and derived — the rows a run was stored
+without (``--trace iterations`` or ``outcomes``) are recomputed first, in memory, by
+:mod:`truss_des.replay`, the same rows ``--trace full`` would have stored:
 
 * the verdict: the stored kind, the audit's own sentence of evidence built from the waits, and a
   consistency check that re-classifies the stored waits with the simulation's classifier;
@@ -40,7 +42,6 @@ from truss_des.audit.model import (
     Firing,
     IterationInfo,
     Span,
-    TraceNotStored,
     Verdict,
     WaitEdge,
     WaitGraph,
@@ -51,10 +52,12 @@ from truss_des.db.database import Database, Target
 from truss_des.sim.deadlock import classify, subclassify
 from truss_des.sim.records import SUBKIND_TEXT, DeadlockSubkind, HosvWait
 from truss_des.sim.rules import condition_matches, parse_condition
-from truss_des.trace import NOT_STORED, keeps_deadlocks, keeps_fired_rules, rerun_command, stored_level
+from truss_des.trace import keeps_deadlocks, keeps_fired_rules
 from truss_des.vocabulary import DEADLOCK_KINDS, TRAVEL_ACTIONS, DeadlockKind, Location, Outcome, WaitingFor
 
 KINDS = DEADLOCK_KINDS
+# the note of an audit whose trace was not stored and was recomputed (truss_des.replay)
+REPLAYED = "trace not stored; replayed from the configuration and seed"
 CYCLE_LIMIT = 50  # a gridlock between two full bays has many elementary cycles; list this many
 AT_WORK = (Location.CONSTRUCTION.value, Location.CONNECTING.value)  # where an HOSV waits for its routine
 
@@ -64,24 +67,38 @@ AT_WORK = (Location.CONSTRUCTION.value, Location.CONNECTING.value)  # where an H
 def audit_iteration(target: Target, run_id: int, iteration: int) -> Audit:
     """Explain why iteration ``iteration`` of run ``run_id`` deadlocked.
 
+    An iteration whose trace is not stored (a run stored with ``--trace iterations`` or ``outcomes``, and
+    not replayed into the database) is replayed in memory from the run's configuration and seed
+    (:func:`truss_des.replay.replay_iteration`, every earlier iteration checked against its stored row);
+    the audit is then the one the run stored in full gives, with a note that says so.
+
     Raises :class:`AuditError` when the run or iteration is not stored or the iteration did not
-    deadlock (the message gives its outcome), and StoreError when the database cannot be read.
+    deadlock (the message gives its outcome), StoreError when the database cannot be read, and
+    :class:`~truss_des.replay.ReplayMismatch` (a StoreError) when a needed replay does not reproduce the run.
     """
     started = time.perf_counter()
     with load.reading(target) as conn:
         run = load.run_info(conn, run_id)
-        _need_trace(conn, run, fired_rules=True)
         row = load.iteration_row(conn, run, iteration)
-        head = load.deadlock_row(conn, run_id, iteration)
-        if row.outcome != Outcome.DEADLOCK.value or head is None:
+        if row.outcome != Outcome.DEADLOCK.value:
             raise AuditError(_not_a_deadlock(conn, run, row))
-        waits = load.wait_rows(conn, run_id, iteration)
-        fired = load.fired_rows(conn, run_id, iteration)
         rules = load.rule_rows(conn, run_id)
-        unfired = _unfired_candidates(fired, rules)
-        earlier = load.strengths_before(conn, run_id, iteration, unfired)
+        head = load.deadlock_row(conn, run_id, iteration)
+        if head is not None and _trace_stored(conn, run, row):
+            waits = load.wait_rows(conn, run_id, iteration)
+            fired = load.fired_rows(conn, run_id, iteration)
+            earlier = load.strengths_before(conn, run_id, iteration, _unfired_candidates(fired, rules))
+            notes: tuple[str, ...] = ()
+        else:
+            from truss_des.replay import replay_iteration
+
+            replayed = replay_iteration(conn, run_id, iteration)
+            head, waits, fired = replayed.head, replayed.waits, replayed.fired
+            earlier = {pair: replayed.strengths[pair] for pair in _unfired_candidates(fired, rules)
+                       if pair in replayed.strengths}
+            notes = (REPLAYED,)
     queried = time.perf_counter() - started
-    return build_audit(run, row, head, waits, fired, rules, earlier, queried)
+    return build_audit(run, row, head, waits, fired, rules, earlier, queried, notes)
 
 
 def audit_last(target: Target, run_id: int, kind: str | None = None) -> Audit:
@@ -90,7 +107,6 @@ def audit_last(target: Target, run_id: int, kind: str | None = None) -> Audit:
     database = Database.of(target)
     with load.reading(database) as conn:
         run = load.run_info(conn, run_id)
-        _need_trace(conn, run, fired_rules=True)
         found = load.deadlocked_iterations(conn, run_id, kind)
     if not found:
         what = f"no deadlock of kind {kind}" if kind else "no deadlock"
@@ -99,13 +115,26 @@ def audit_last(target: Target, run_id: int, kind: str | None = None) -> Audit:
 
 
 def list_deadlocks(target: Target, run_id: int, kind: str | None = None) -> DeadlockList:
-    """The run's deadlocks (iteration, time, kind, HOSVs involved) and the distribution of kinds."""
+    """The run's deadlocks (iteration, time, kind, HOSVs involved) and the distribution of kinds.
+
+    A run stored with ``--trace outcomes`` has no deadlock rows: they are replayed in memory (the whole
+    stored run, from its configuration and seed), and the list says so."""
     _check_kind(kind)
     with load.reading(target) as conn:
         run = load.run_info(conn, run_id)
         counts = load.outcome_counts(conn, run_id)
-        _need_trace(conn, run, fired_rules=False, counts=counts)
-        heads, waits = load.deadlock_list_rows(conn, run_id, kind)
+        level, _ = load.stored_run(conn, run_id)
+        notes: tuple[str, ...] = ()
+        if keeps_deadlocks(level) or not counts.by_kind:
+            heads, waits = load.deadlock_list_rows(conn, run_id, kind)
+        else:
+            from truss_des.replay import replay_deadlocks
+
+            all_heads, all_waits = replay_deadlocks(conn, run_id)
+            heads = [h for h in all_heads if kind is None or h.kind == kind]
+            shown = {h.iteration for h in heads}
+            waits = [(w.iteration, w.hosv) for w in all_waits if w.waiting_for is not None and w.iteration in shown]
+            notes = (REPLAYED,)
     involved: dict[int, list[int]] = defaultdict(list)
     for number, hosv in waits:
         involved[number].append(hosv)
@@ -113,25 +142,14 @@ def list_deadlocks(target: Target, run_id: int, kind: str | None = None) -> Dead
                                  involved=tuple(involved.get(h.iteration, ())), reason=h.reason,
                                  subkind=h.subkind) for h in heads)
     return DeadlockList(run=run, kind_filter=kind, deadlocks=rows, distribution=counts.by_kind,
-                        outcomes=counts.by_outcome)
+                        outcomes=counts.by_outcome, notes=notes)
 
 
-def _need_trace(conn: Any, run: Any, *, fired_rules: bool, counts: load.Outcomes | None = None) -> None:
-    """Refuse, saying what is missing and how to get it, when the run's trace level did not store what
-    is needed: the deadlock snapshots (every audit), and the fired rules (explaining an iteration)."""
-    level, config = load.stored_run(conn, run.id)
-    if keeps_fired_rules(level) or (not fired_rules and keeps_deadlocks(level)):
-        return
-    command = rerun_command(config) if isinstance(config, dict) else None
-    again = (f"`{command}`" if command is not None
-             else f"`truss-des run --config FILE --seed {run.seed}`, FILE holding its configuration (runs.config)")
-    told = ""
-    if counts is not None and counts.by_kind:
-        told = (f" (its iteration rows record {sum(counts.by_kind.values())} deadlocks by kind: "
-                + ", ".join(f"{k} {n}" for k, n in counts.by_kind.items()) + ")")
-    raise TraceNotStored(
-        f"run {run.id} was stored with --trace {stored_level(level)}: {NOT_STORED[stored_level(level)]}{told}; "
-        f"re-run it with {again} — the same run, bit for bit, with its full trace — or wait for `truss-des replay`")
+def _trace_stored(conn: Any, run: Any, row: Any) -> bool:
+    """Whether the iteration's fired rules are stored: a run stored in full has them all; at a lower level
+    an iteration has them if ``truss-des replay`` stored them (all of them: it writes whole iterations)."""
+    level, _ = load.stored_run(conn, run.id)
+    return keeps_fired_rules(level) or load.fired_count(conn, run.id, row.number) == row.fired_count
 
 
 def _check_kind(kind: str | None) -> None:
@@ -151,10 +169,10 @@ def _not_a_deadlock(conn: Any, run: Any, row: Any) -> str:
 # -- building the audit from rows -----------------------------------------------------------------
 
 def build_audit(run: Any, row: Any, head: Any, waits: Sequence[Any], fired: Sequence[Any], rules: Sequence[Any],
-                earlier: dict[tuple[int, int], float], query_seconds: float = 0.0) -> Audit:
+                earlier: dict[tuple[int, int], float], query_seconds: float = 0.0, notes: Sequence[str] = ()) -> Audit:
     """The audit of one deadlocked iteration from its rows (pure: no database access)."""
     graph = wait_graph(waits, head.time)
-    notes = []
+    notes = list(notes)
     firings, choices = strength_effects(fired, rules, earlier, run.zero_strength)
     if not rules:
         notes.append(f"run {run.id} has no stored rule table (status {run.status}); "

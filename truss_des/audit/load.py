@@ -60,10 +60,11 @@ def iteration_row(conn: Connection, run: RunInfo, number: int) -> Any:
 
 
 def deadlocked_iterations(conn: Connection, run_id: int, kind: str | None = None) -> list[int]:
-    query = select(DEADLOCKS.c.iteration).where(DEADLOCKS.c.run_id == run_id)
+    """The run's deadlocked iterations (of ``kind``), from the iteration rows: every trace level has them."""
+    query = select(ITERATIONS.c.number).where(ITERATIONS.c.run_id == run_id, ITERATIONS.c.deadlock_kind.is_not(None))
     if kind is not None:
-        query = query.where(DEADLOCKS.c.kind == kind)
-    return list(conn.scalars(query.order_by(DEADLOCKS.c.iteration)))
+        query = query.where(ITERATIONS.c.deadlock_kind == kind)
+    return list(conn.scalars(query.order_by(ITERATIONS.c.number)))
 
 
 def deadlock_row(conn: Connection, run_id: int, number: int) -> Any:
@@ -79,6 +80,12 @@ def wait_rows(conn: Connection, run_id: int, number: int) -> list[Any]:
 def fired_rows(conn: Connection, run_id: int, number: int) -> list[Any]:
     return list(conn.execute(select(FIRED).where(FIRED.c.run_id == run_id, FIRED.c.iteration == number)
                              .order_by(FIRED.c.hosv, FIRED.c.order_i)))
+
+
+def fired_count(conn: Connection, run_id: int, number: int) -> int:
+    """How many fired-rule rows iteration ``number`` has stored."""
+    return conn.scalar(select(func.count()).select_from(FIRED).where(FIRED.c.run_id == run_id,
+                                                                     FIRED.c.iteration == number)) or 0
 
 
 def rule_rows(conn: Connection, run_id: int) -> list[Any]:

@@ -1,7 +1,8 @@
 """The typed result of an audit, and its JSON form.
 
-An audit answers "why did this iteration deadlock?" from the stored history alone, so everything
-in it is read from the database or derived from what was read — nothing is re-simulated. The
+An audit answers "why did this iteration deadlock?" from the stored history, so everything in it
+is read from the database or derived from what was read — or, for a trace the run was stored without,
+recomputed exactly from its configuration and seed (:mod:`truss_des.replay`), which a note says. The
 dataclasses here are the contract between the library (:mod:`truss_des.audit.explain`), the text
 and plot renderers and scripts that read ``--format json``; ``to_json`` is the one place the JSON
 shape is made, and ``docs/audit.md`` documents it. Changing a key here is a breaking change: bump
@@ -33,11 +34,6 @@ class AuditError(Exception):
     The database itself is fine, so this is a usage error (exit code 2); the message says what
     is there instead.
     """
-
-
-class TraceNotStored(AuditError):
-    """The run was stored at a trace level (``--trace iterations`` or ``outcomes``) that does not keep
-    what the audit needs; the message says which part is missing and how to get it (exit code 2)."""
 
 
 @dataclass(frozen=True)
@@ -259,6 +255,7 @@ class DeadlockList:
     deadlocks: tuple[DeadlockSummary, ...]  # after the filter, in iteration order
     distribution: dict[str, int] = field(default_factory=dict)  # every deadlock of the run, by kind
     outcomes: dict[str, int] = field(default_factory=dict)  # every iteration of the run, by outcome
+    notes: tuple[str, ...] = ()  # e.g. that the deadlocks were replayed (a run stored with --trace outcomes)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -268,6 +265,7 @@ class DeadlockList:
             "outcomes": dict(self.outcomes),
             "distribution": dict(self.distribution),
             "deadlocks": [_lists(asdict(d)) for d in self.deadlocks],
+            "notes": list(self.notes),
         }
 
 

@@ -179,4 +179,5 @@ def render_list(listing: DeadlockList) -> RenderableType:
         rows.add_row(str(d.iteration), str(d.time), d.kind, d.subkind or "—", str(d.detected_by),
                      hosv_ids(d.involved), d.reason)
     hint = Text(f"audit one with: truss-des audit --run {run.id} --iteration N (or --last)", style="dim")
-    return Group(header, kinds, rows if listing.deadlocks else Text(f"no deadlocks{shown} in this run"), hint)
+    notes = [Text(f"note: {note}", style="yellow") for note in listing.notes]
+    return Group(header, kinds, rows if listing.deadlocks else Text(f"no deadlocks{shown} in this run"), hint, *notes)
