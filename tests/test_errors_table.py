@@ -113,6 +113,13 @@ def populate(folder: Path, templates: Path) -> None:
     shutil.copyfile(templates / "stored.db", newer)
     with sqlite3.connect(newer) as connection:
         connection.execute("UPDATE alembic_version SET version_num = 'ffffffffffff'")
+    for name, change in (("tampered.db", "UPDATE iterations SET steps = steps + 1 WHERE number = 2"),
+                         ("running.db", "UPDATE runs SET status = 'running'")):
+        shutil.copyfile(templates / "outcomes.db", folder / name)
+        connection = sqlite3.connect(folder / name)
+        with connection:
+            connection.execute(change)
+        connection.close()
     shutil.copyfile(ROOT / "tests" / "data" / "schema_0001.db", folder / "older.db")
     shutil.copyfile(templates / "stored.db", folder / "readonly.db")
     _make_immutable(folder / "readonly.db", 0o444)

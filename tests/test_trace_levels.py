@@ -10,6 +10,7 @@ store; ``report`` and ``report --study`` work from runs and iterations alone.
 
 from __future__ import annotations
 
+import json
 import shlex
 import sqlite3
 from pathlib import Path
@@ -293,19 +294,26 @@ def test_migration_0005_goes_down_to_0004_and_up_again(tmp_path, request, backen
 
 # -- audit and report ------------------------------------------------------------------------------
 
-def test_audit_of_an_outcomes_run_says_what_is_missing_and_how_to_get_it(tmp_path):
+def test_audit_of_an_outcomes_run_replays_what_is_missing(tmp_path):
+    """Every audit of a run stored with --trace outcomes works: what it lacks is replayed (tests/test_replay.py
+    compares it with the full run's audit); the re-run command of the stored configuration is still exact."""
     db = tmp_path / "o.db"
     result = _cli("run", "--method", "e", "--hosv", "5", "--seed", "4", "--set", "convergence.max_iterations=12",
                   "--set", "learning.G=0.25", "--trace", "outcomes", "--db", str(db), "-q")
     assert result.exit_code == 0, result.output
-    for args in ([], ["--last"], ["--iteration", "2"], ["--kind", "b"]):
+    for args in ([], ["--last"], ["--kind", "b"]):
         result = _cli("audit", "--db", str(db), "--run", "1", *args)
-        assert result.exit_code == 2, (args, result.output)
-        assert "run 1 was stored with --trace outcomes: no deadlock snapshot or fired rules" in result.output
-        assert "truss-des replay" in result.output and "Traceback" not in result.output
-    message = " ".join(_cli("audit", "--db", str(db), "--run", "1").output.split())
-    command = message.split("re-run it with `", 1)[1].split("`", 1)[0]
-    words = shlex.split(command)
+        assert result.exit_code == 0, (args, result.output)
+        assert "note: trace not stored; replayed from the configuration and seed" in result.output
+    from truss_des.trace import rerun_command
+
+    engine = create_engine(f"sqlite:///{db}")
+    try:
+        with engine.connect() as connection:
+            stored = json.loads(connection.execute(text("SELECT config FROM runs")).scalar())
+    finally:
+        engine.dispose()
+    words = shlex.split(rerun_command(stored))
     assert words[:2] == ["truss-des", "run"]
     sets = [words[i + 1] for i, w in enumerate(words) if w == "--set"]
     flags = {w: words[i + 1] for i, w in enumerate(words) if w in ("--method", "--hosv", "--seed")}
@@ -314,13 +322,9 @@ def test_audit_of_an_outcomes_run_says_what_is_missing_and_how_to_get_it(tmp_pat
     assert again.fingerprint() == load_config(
         None, {"learning.method": "e", "hosv": 5, "seed": 4},
         ["convergence.max_iterations=12", "learning.G=0.25"]).fingerprint()
-    # the command gives the same run, with everything stored
-    full = tmp_path / "f.db"
-    assert _cli(*words[1:], "--db", str(full), "-q").exit_code == 0
-    assert _cli("audit", "--db", str(full), "--run", "1", "--last").exit_code == 0
 
 
-def test_audit_of_an_iterations_run_lists_its_deadlocks_but_cannot_explain_one(tmp_path):
+def test_audit_of_an_iterations_run_lists_its_stored_deadlocks_and_replays_one(tmp_path):
     full, level = tmp_path / "f.db", tmp_path / "i.db"
     _store(str(full))
     _store(str(level), "iterations")
@@ -328,7 +332,7 @@ def test_audit_of_an_iterations_run_lists_its_deadlocks_but_cannot_explain_one(t
     assert listed.exit_code == 0 and listed.output == _cli("audit", "--db", str(full), "--run", "1",
                                                            "--format", "json").output
     result = _cli("audit", "--db", str(level), "--run", "1", "--last")
-    assert result.exit_code == 2 and "run 1 was stored with --trace iterations: no fired rules" in result.output
+    assert result.exit_code == 0 and "note: trace not stored; replayed from the configuration and seed" in result.output
 
 
 def test_report_and_the_study_work_on_outcomes_databases(tmp_path):
