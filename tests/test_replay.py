@@ -284,19 +284,36 @@ class _StopAt:
             raise KeyboardInterrupt
 
 
-@pytest.mark.parametrize("phase", ["simulating", "writing"])
-def test_an_interrupted_replay_writes_nothing(tmp_path, phase):
+@pytest.mark.parametrize("background, phase", [(True, "simulating"), (False, "simulating"), (False, "writing")],
+                         ids=["background-writer", "in-process-simulating", "in-process-writing"])
+def test_an_interrupted_replay_writes_nothing(tmp_path, monkeypatch, background, phase):
+    """Ctrl-C while simulating (with the background writer: after it was handed batches to write) or while
+    writing (in process: after the first rows went into the transaction) leaves the database as it was."""
     lower = tmp_path / "lower.db"
     _store(str(lower), SMALL, "outcomes")
     before = dump(f"sqlite:///{lower}")
+    handed = []
 
     def progress(now: str, done: int, total: int) -> None:
-        if now == phase == "writing":  # after the first batch of rows went into the transaction
+        handed.append(now)
+        if now == phase == "writing" and done > 0:
             raise KeyboardInterrupt
 
+    monkeypatch.setattr("truss_des.replay.BATCH_ROWS", 500)  # a batch every iteration or two: some are handed over
     with pytest.raises(KeyboardInterrupt):
-        replay_run(str(lower), 1, progress=progress, stop=_StopAt(8) if phase == "simulating" else None)
+        replay_run(str(lower), 1, progress=progress, background=background,
+                   stop=_StopAt(12) if phase == "simulating" else None)
+    assert handed.count("simulating") == (11 if phase == "simulating" else 15)
     assert dump(f"sqlite:///{lower}") == before
+
+
+def test_the_in_process_writer_stores_the_same_rows(tmp_path):
+    full, lower = tmp_path / "full.db", tmp_path / "lower.db"
+    _store(str(full), CONFIGS["decision-point-c"])
+    _store(str(lower), CONFIGS["decision-point-c"], "outcomes")
+    result = replay_run(str(lower), 1, background=False)
+    assert result.trace_level == "full" and result.deadlock_rows == len(dump(f"sqlite:///{full}")["deadlocks"]) > 0
+    assert dump(f"sqlite:///{lower}") == dump(f"sqlite:///{full}")
 
 
 # -- the audit replays on the fly -----------------------------------------------------------------------

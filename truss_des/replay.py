@@ -62,8 +62,8 @@ from truss_des.vocabulary import TraceLevel
 _LENIENT = frozenset({"deadlock_subkind", "subkind"})
 # statuses whose stored iterations are final (a `running` run may still be written by another process)
 REPLAYABLE = ("complete", "interrupted", "failed")
-# entries written per write_entries call inside the one transaction (bounds the rows built at once)
-BATCH_ROWS = 50_000
+# fired rules per batch handed to the writer (as the background writer of `truss-des run` batches them)
+BATCH_ROWS = 10_000
 
 StoredRule = namedtuple("StoredRule", "hosv rule_id condition action initial_strength final_strength")
 FiredRow = namedtuple("FiredRow", FIRED_COLUMNS)
@@ -396,13 +396,19 @@ Progress = Callable[[str, int, int], None]  # (phase "simulating" or "writing", 
 
 
 def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None = None, *,
-               progress: Progress | None = None, stop: Any = None) -> ReplayResult:
+               progress: Progress | None = None, stop: Any = None, background: bool = True) -> ReplayResult:
     """Store the rows ``--trace full`` would have stored for iterations ``iterations`` (A, B) of run ``run_id``
     (default: all), checking first that the re-simulation is the stored run; see the module docstring.
 
+    ``background`` (default): the rows are written by a writer process of their own while the run is
+    simulated (:class:`~truss_des.db.background.BackgroundWriter` in one-transaction mode: it commits only
+    when the last iteration is checked and written, and rolls everything back otherwise), as ``truss-des
+    run`` writes its trace; else they are written in this process after the simulation, in one transaction.
+    Either way the database holds all the replayed iterations or none of them.
+
     Raises :class:`ReplayRequestError` (exit 2) for a request the database cannot answer and
     :class:`ReplayMismatch` (exit 3) when the run does not replay; StoreError when the database cannot be
-    read or written. Nothing is written unless every asked-for iteration is written."""
+    read or written."""
     database = Database.of(target)
     with reading(database) as conn:
         run = stored_run(conn, run_id)
@@ -414,67 +420,115 @@ def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None =
     todo = [n for n in numbers if not has_trace(trace, n)]
     if not todo:
         return ReplayResult(run_id, first, last, (), skipped, 0, 0, 0, stored_level(run.trace_level))
-    needed, wanted = todo[-1], set(todo)
-    writer = TraceWriter(trace=TraceLevel.FULL.value)  # what `--trace full` stores of each record
+    records = _checked(run, trace, todo, progress, stop)
+    writer = _start_writer(database) if background else None
+    if writer is None:
+        fired, heads = _write(database, run, todo, records, trace.deadlocks, progress)
+    else:
+        fired, heads = _write_behind(writer, run, todo, records, trace.deadlocks)
+    with reading(database) as conn:
+        level = stored_level(stored_run(conn, run_id).trace_level)
+    return ReplayResult(run_id, first, last, tuple(todo), skipped, todo[-1], fired, heads, level)
+
+
+def _checked(run: StoredRun, trace: StoredTrace, todo: list[int], progress: Progress | None,
+             stop: Any) -> Iterator[list]:
+    """The re-simulation up to the last iteration of ``todo``, as batches of writer entries (what ``--trace
+    full`` stores of each record) of the iterations in ``todo``; every simulated iteration checked first."""
+    wanted, needed = set(todo), todo[-1]
+    buffer = TraceWriter(trace=TraceLevel.FULL.value)
+    rows = 0
     for record in resimulate(run, trace, needed, stop=stop):
         if record.number in wanted:
-            writer.add(run_id, record)
+            buffer.add(run.id, record)
+            rows += record.fired_count
         if progress is not None:
             progress("simulating", record.number, needed)
-    fired, heads, level = _write(database, run, todo, writer.entries(), trace.deadlocks, progress)
-    return ReplayResult(run_id, first, last, tuple(todo), skipped, needed, fired, heads, level)
+        if rows >= BATCH_ROWS or (record.number == needed and buffer.pending):
+            yield buffer.entries()
+            buffer.written()
+            rows = 0
 
 
-def _write(database: Database, run: StoredRun, todo: list[int], entries: list, already: dict,
-           progress: Progress | None) -> tuple[int, int, str]:
-    """One transaction: the iterations' stored rows are replaced by the re-simulated ones, which equal them
-    (checked), plus their fired rules — all through :func:`write_entries`, the writer of every run.
+def _start_writer(database: Database):
+    """A one-transaction background writer, or None where one cannot run (in-memory SQLite, no processes)."""
+    if database.in_memory:
+        return None
+    from truss_des.db.background import BackgroundWriter
 
-    ``write_entries`` writes whole iterations (their row, fired rules, deadlock and waits), so the rows of
-    ``todo`` that are stored (the iteration rows; the deadlock and wait rows at level ``iterations``) are
-    deleted first, children first, and written again with the rest: nothing of another iteration is
-    touched, and the fired rules of ``todo`` are checked to be still absent under the write lock. Once
-    every iteration of the run has its fired rules, its ``trace_level`` becomes ``full``: it then holds
-    exactly what a run stored in full holds. Returns the fired rows written, the deadlocks that were not
-    stored before (level ``outcomes``) and the run's level afterwards."""
+    try:
+        return BackgroundWriter(database, one_transaction=True)
+    except (OSError, ValueError):
+        return None
+
+
+def _write_behind(writer, run: StoredRun, todo: list[int], batches: Iterator[list], already: dict) -> tuple[int, int]:
+    """Hand each checked batch to the background writer while the simulation goes on; commit at the end."""
+    fired = heads = 0
+    try:
+        writer.call(prepare_replay, run.id, todo)
+        for entries in batches:
+            writer.submit(entries)
+            fired += sum(len(entry[1][0]) for entry in entries if entry[1])
+            heads += sum(len(entry[2]) for entry in entries if entry[0][1] not in already)
+        writer.call(finish_replay, run.id)
+        writer.commit()
+    finally:
+        failure = writer.close()
+    if failure is not None:
+        raise failure
+    return fired, heads
+
+
+def _write(database: Database, run: StoredRun, todo: list[int], batches: Iterator[list], already: dict,
+           progress: Progress | None) -> tuple[int, int]:
+    """In this process: the checked batches, kept until the last one is checked, then written in one transaction."""
+    entries = [entry for batch in batches for entry in batch]
+    fired = heads = done = 0
+    with database.connect(check_schema=True, doing="storing the replayed trace in") as conn, conn.begin():
+        prepare_replay(conn, run.id, todo)
+        for start in range(0, len(entries), 100):
+            batch = entries[start:start + 100]
+            fired += write_entries(conn, batch)
+            heads += sum(len(entry[2]) for entry in batch if entry[0][1] not in already)
+            done += len(batch)
+            if progress is not None:
+                progress("writing", done, len(entries))
+        finish_replay(conn, run.id)
+    return fired, heads
+
+
+def prepare_replay(conn: Connection, run_id: int, todo: list[int]) -> None:
+    """In the replay's transaction, first: the rows of ``todo`` that are stored (the iteration rows; the
+    deadlock and wait rows at level ``iterations``) are deleted, children first, to be written again —
+    equal, checked — with their fired rules by :func:`write_entries`, which writes whole iterations.
+
+    Nothing of another iteration is touched, and the fired rules of ``todo`` are checked to be still
+    absent under the write lock (on PostgreSQL the run's row is locked: one replay of a run at a time)."""
     its, heads, waits, fired = Iteration.__table__, Deadlock.__table__, DeadlockWait.__table__, FiredRule.__table__
     runs = Run.__table__
-    wanted = set(todo)
-    with database.connect(check_schema=True, doing="storing the replayed trace in") as conn, conn.begin():
-        conn.execute(select(runs.c.id).where(runs.c.id == run.id).with_for_update())  # one replay of a run at a time
-        present = conn.scalars(select(fired.c.iteration).where(
-            fired.c.run_id == run.id, fired.c.iteration.between(todo[0], todo[-1])).group_by(fired.c.iteration))
-        if wanted.intersection(present):
-            raise StoreError(f"run {run.id}: another replay stored fired rules of these iterations meanwhile; "
-                             "nothing was written, run the command again")
-        for start in range(0, len(todo), 500):
-            chunk = todo[start:start + 500]
-            for table, column in ((waits, waits.c.iteration), (heads, heads.c.iteration), (its, its.c.number)):
-                conn.execute(delete(table).where(table.c.run_id == run.id, column.in_(chunk)))
-        written = done = rows = 0
-        batch: list = []
-        for entry in entries:
-            batch.append(entry)
-            rows += len(entry[1][0]) if entry[1] else 1
-            if rows >= BATCH_ROWS or entry is entries[-1]:
-                written += write_entries(conn, batch)
-                done += len(batch)
-                batch, rows = [], 0
-                if progress is not None:
-                    progress("writing", done, len(entries))
-        level = stored_level(run.trace_level)
-        if level != TraceLevel.FULL.value and not _iterations_without_trace(conn, run.id):
-            conn.execute(update(runs).where(runs.c.id == run.id).values(trace_level=TraceLevel.FULL.value))
-            level = TraceLevel.FULL.value
-    return written, sum(len(entry[2]) for entry in entries if entry[0][1] not in already), level
+    conn.execute(select(runs.c.id).where(runs.c.id == run_id).with_for_update())
+    present = conn.scalars(select(fired.c.iteration).where(
+        fired.c.run_id == run_id, fired.c.iteration.between(todo[0], todo[-1])).group_by(fired.c.iteration))
+    if set(todo).intersection(present):
+        raise StoreError(f"run {run_id}: another replay stored fired rules of these iterations meanwhile; "
+                         "nothing was written, run the command again")
+    for start in range(0, len(todo), 500):
+        chunk = todo[start:start + 500]
+        for table, column in ((waits, waits.c.iteration), (heads, heads.c.iteration), (its, its.c.number)):
+            conn.execute(delete(table).where(table.c.run_id == run_id, column.in_(chunk)))
 
 
-def _iterations_without_trace(conn: Connection, run_id: int) -> int:
-    """The run's iterations that fired rules but have none stored."""
-    its, fired = Iteration.__table__, FiredRule.__table__
+def finish_replay(conn: Connection, run_id: int) -> None:
+    """In the replay's transaction, last: once every iteration of the run has its fired rules, its
+    ``trace_level`` becomes ``full`` — it then holds exactly what a run stored in full holds."""
+    its, fired, runs = Iteration.__table__, FiredRule.__table__, Run.__table__
     stored = select(fired.c.iteration).where(fired.c.run_id == its.c.run_id, fired.c.iteration == its.c.number)
-    return conn.scalar(select(func.count()).select_from(its).where(
-        its.c.run_id == run_id, its.c.fired_count > 0, ~stored.exists())) or 0
+    missing = conn.scalar(select(func.count()).select_from(its).where(
+        its.c.run_id == run_id, its.c.fired_count > 0, ~stored.exists()))
+    if not missing:
+        conn.execute(update(runs).where(runs.c.id == run_id, runs.c.trace_level.is_distinct_from(
+            TraceLevel.FULL.value)).values(trace_level=TraceLevel.FULL.value))
 
 
 # -- replaying in memory (truss-des audit) ------------------------------------------------------------

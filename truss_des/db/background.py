@@ -66,6 +66,7 @@ from truss_des.errors import StoreError
 from truss_des.stopping import StopSignalMask, ignore_stop_signals
 
 HEADER = struct.Struct("!Q")
+ONE_TRANSACTION = "one-transaction"  # the first message's mark of a writer that commits once, when told
 MAX_QUEUED_BYTES = 64 * 2**20  # pickled batches not yet taken by the child; beyond that the run waits
 STOP_TIMEOUT = 120.0  # seconds close() waits for the child to commit and exit before killing it
 
@@ -78,7 +79,10 @@ def _frame(message: object) -> bytes:
 class BackgroundWriter:
     """The main-process side: queues batches for the writer process and tracks what it committed."""
 
-    def __init__(self, database: Database) -> None:
+    def __init__(self, database: Database, *, one_transaction: bool = False) -> None:
+        """``one_transaction``: the child writes every batch (and runs every :meth:`call`) in a single
+        transaction, committed only by :meth:`commit` — rolled back if the stream ends without it
+        (``truss-des replay``: all of its iterations or none)."""
         self._database = database
         ours, theirs = socket.socketpair()
         mask = StopSignalMask()  # the mask as it is now (unchanged): restored whatever happens
@@ -110,7 +114,8 @@ class BackgroundWriter:
             raise
         self._process = process
         self._sock = ours
-        self._out: deque[memoryview] = deque([memoryview(_frame(database))])
+        first = (ONE_TRANSACTION, database) if one_transaction else database
+        self._out: deque[memoryview] = deque([memoryview(_frame(first))])
         self._queued = 0  # bytes in self._out (approximate: only used to bound memory)
         self._in = bytearray()
         self._handed = 0  # batches queued
@@ -207,6 +212,26 @@ class BackgroundWriter:
         if self._queued > MAX_QUEUED_BYTES:
             self._await(lambda: self._queued <= MAX_QUEUED_BYTES // 2)
             self._raise_failure()
+
+    def call(self, function, *args) -> None:
+        """Queue ``function(connection, *args)`` for the child, run in order with the batches (a module-level
+        function: it is pickled by reference); its StoreError is the child's failure."""
+        self._raise_failure()
+        frame = memoryview(_frame(("call", self._handed + 1, function, args)))
+        with self._bookkeeping():
+            self._out.append(frame)
+            self._handed += 1
+            self._queued += len(frame)
+        self._transfer()
+
+    def commit(self) -> None:
+        """One-transaction mode: wait until the child has written everything and committed it; raise its
+        failure (then nothing is committed)."""
+        self._raise_failure()
+        with self._bookkeeping():
+            self._out.append(memoryview(_frame(("commit", self._handed + 1))))
+            self._handed += 1
+        self.wait()
 
     def holds(self, entries: list) -> bool:
         """Whether ``entries`` — the very list — was queued by the last :meth:`submit` (an interruption
@@ -318,10 +343,15 @@ def _reply(sock: socket.socket, message: tuple) -> bool:
 
 
 def serve(sock: socket.socket) -> None:
-    """Commit each batch received, in order, one transaction each, until ("stop",) or end of file."""
+    """Commit each batch received, in order, one transaction each, until ("stop",) or end of file; in
+    one-transaction mode (the first message is ``(ONE_TRANSACTION, database)``) write them all, and run
+    each ``("call", seq, function, args)``, in one transaction committed at ``("commit", seq)`` alone."""
     database = _receive(sock)
     if database is None:
         return
+    single = isinstance(database, tuple) and database[:1] == (ONE_TRANSACTION,)
+    if single:
+        database = database[1]
     closer = contextlib.ExitStack()
     try:
         connection = closer.enter_context(database.connect(doing="connecting to"))
@@ -329,14 +359,27 @@ def serve(sock: socket.socket) -> None:
         _reply(sock, ("error", 0, str(exc)))
         return
     try:
+        transaction = connection.begin() if single else None  # never committed unless told: rolled back at close
         while True:
             message = _receive(sock)
             if message is None or message[0] == "stop":
                 return  # end of file: the main process is gone, or stopped sending after a cut message
-            _, seq, entries = message
+            seq = message[1]
             try:
-                with connection.begin():
-                    write_entries(connection, entries)
+                if transaction is None:
+                    with connection.begin():
+                        write_entries(connection, message[2])
+                elif message[0] == "batch":
+                    write_entries(connection, message[2])
+                elif message[0] == "call":
+                    message[2](connection, *message[3])
+                else:  # "commit"
+                    transaction.commit()
+                    _reply(sock, ("ok", seq))
+                    return
+            except StoreError as exc:
+                _reply(sock, ("error", seq, str(exc)))
+                return
             except DATABASE_ERRORS as exc:
                 _reply(sock, ("error", seq, str(translate(exc, database, "writing iterations to"))))
                 return
