@@ -24,7 +24,9 @@ and at none if every asked-for iteration has its fired rules stored already. Wri
 so a replay stores all its iterations or none, whatever interrupts it.
 
 This module is pure of the command line: :mod:`truss_des.cli.replay` parses, calls :func:`replay_run`
-and prints. :func:`first_difference` and :func:`iteration_differences` are pure functions (rows in,
+and prints. Like :mod:`truss_des.runner`, it is where the simulation meets storage: the rows it reads and
+the changes of its transaction are in :mod:`truss_des.db.replayed`, the rows it writes go through
+:func:`truss_des.db.writer.write_entries`. :func:`first_difference` and :func:`iteration_differences` are pure functions (rows in,
 a difference or None out).
 """
 
@@ -32,15 +34,17 @@ from __future__ import annotations
 
 from collections import namedtuple
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-from sqlalchemy import Connection, delete, func, select, update
+from sqlalchemy import Connection
 
 from truss_des.config import Config, ConfigError, build_config
 from truss_des.db.database import Database, Target, reading
-from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
+from truss_des.db.replayed import StoredRule, StoredRun, StoredTrace, finish_replay, prepare_replay
+from truss_des.db.replayed import stored_run as _stored_run
+from truss_des.db.replayed import stored_trace
 from truss_des.db.writer import (
     DEADLOCK_COLUMNS,
     FIRED_COLUMNS,
@@ -65,7 +69,6 @@ REPLAYABLE = ("complete", "interrupted", "failed")
 # fired rules per batch handed to the writer (as the background writer of `truss-des run` batches them)
 BATCH_ROWS = 10_000
 
-StoredRule = namedtuple("StoredRule", "hosv rule_id condition action initial_strength final_strength")
 FiredRow = namedtuple("FiredRow", FIRED_COLUMNS)
 DeadlockRow = namedtuple("DeadlockRow", DEADLOCK_COLUMNS)
 WaitRow = namedtuple("WaitRow", WAIT_COLUMNS)
@@ -81,75 +84,12 @@ class ReplayMismatch(StoreError):
     fingerprint, or the re-simulation differs from a stored iteration (exit code 3; nothing was written)."""
 
 
-# -- what is stored ---------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class StoredRun:
-    """The ``runs`` row of the run to replay: what rebuilds it and what says who computed it."""
-
-    id: int
-    status: str
-    config: dict
-    fingerprint: str
-    package_version: str
-    git_commit: str | None
-    trace_level: str | None
-    iterations: int  # iteration rows stored (1..iterations: stored batches hold whole iterations, in order)
-    convergence_iteration: int | None
-    frozen_at: int | None
-
-
-@dataclass
-class StoredTrace:
-    """What is stored of iterations 1..``last`` of a run, as the writer's row tuples (for the comparison)."""
-
-    iterations: dict[int, tuple] = field(default_factory=dict)  # number -> ITERATION_COLUMNS row
-    deadlocks: dict[int, tuple] = field(default_factory=dict)  # number -> DEADLOCK_COLUMNS row
-    waits: dict[int, list[tuple]] = field(default_factory=dict)  # number -> WAIT_COLUMNS rows by HOSV
-    fired: dict[int, int] = field(default_factory=dict)  # number -> fired-rule rows stored (absent: none)
-    rules: list[StoredRule] = field(default_factory=list)
-
-
 def stored_run(conn: Connection, run_id: int) -> StoredRun:
     """The run's row, or :class:`ReplayRequestError` naming the runs the database holds."""
-    runs = Run.__table__
-    row = conn.execute(select(runs.c.id, runs.c.status, runs.c.config, runs.c.config_fingerprint,
-                              runs.c.package_version, runs.c.git_commit, runs.c.trace_level,
-                              runs.c.convergence_iteration, runs.c.frozen_at).where(runs.c.id == run_id)).first()
-    if row is None:
-        low, high, count = conn.execute(select(func.min(runs.c.id), func.max(runs.c.id), func.count())).one()
-        there = "no runs" if not count else f"{count} run{'s' if count != 1 else ''} (ids {low}–{high})"
-        raise ReplayRequestError(f"no run {run_id} in this database; it holds {there}")
-    its = Iteration.__table__
-    count = conn.scalar(select(func.count()).select_from(its).where(its.c.run_id == run_id)) or 0
-    return StoredRun(id=row.id, status=row.status, config=row.config or {}, fingerprint=row.config_fingerprint,
-                     package_version=row.package_version, git_commit=row.git_commit, trace_level=row.trace_level,
-                     iterations=count, convergence_iteration=row.convergence_iteration, frozen_at=row.frozen_at)
-
-
-def stored_trace(conn: Connection, run_id: int, last: int) -> StoredTrace:
-    """Iteration, deadlock, wait and rule rows of iterations 1..``last``, and how many fired rows each has.
-
-    Fired rules are only counted (through the ``fired_rules`` table or view, whatever stores them)."""
-    its, heads, waits, fired = Iteration.__table__, Deadlock.__table__, DeadlockWait.__table__, FiredRule.__table__
-    trace = StoredTrace()
-    query = select(*(its.c[name] for name in ITERATION_COLUMNS)).where(its.c.run_id == run_id, its.c.number <= last)
-    trace.iterations = {row[1]: tuple(row) for row in conn.execute(query)}
-    query = select(*(heads.c[name] for name in DEADLOCK_COLUMNS)).where(heads.c.run_id == run_id,
-                                                                        heads.c.iteration <= last)
-    trace.deadlocks = {row[1]: tuple(row) for row in conn.execute(query)}
-    query = (select(*(waits.c[name] for name in WAIT_COLUMNS))
-             .where(waits.c.run_id == run_id, waits.c.iteration <= last).order_by(waits.c.iteration, waits.c.hosv))
-    for row in conn.execute(query):
-        trace.waits.setdefault(row[1], []).append(tuple(row))
-    query = (select(fired.c.iteration, func.count()).where(fired.c.run_id == run_id, fired.c.iteration <= last)
-             .group_by(fired.c.iteration))
-    trace.fired = {number: count for number, count in conn.execute(query)}
-    rules = RuleStrength.__table__
-    query = select(rules.c.hosv, rules.c.rule_id, rules.c.condition, rules.c.action, rules.c.initial_strength,
-                   rules.c.final_strength).where(rules.c.run_id == run_id).order_by(rules.c.hosv, rules.c.rule_id)
-    trace.rules = [StoredRule(*row) for row in conn.execute(query)]
-    return trace
+    try:
+        return _stored_run(conn, run_id)
+    except LookupError as exc:
+        raise ReplayRequestError(str(exc)) from None
 
 
 def has_trace(trace: StoredTrace, number: int) -> bool:
@@ -496,39 +436,6 @@ def _write(database: Database, run: StoredRun, todo: list[int], batches: Iterato
                 progress("writing", done, len(entries))
         finish_replay(conn, run.id)
     return fired, heads
-
-
-def prepare_replay(conn: Connection, run_id: int, todo: list[int]) -> None:
-    """In the replay's transaction, first: the rows of ``todo`` that are stored (the iteration rows; the
-    deadlock and wait rows at level ``iterations``) are deleted, children first, to be written again —
-    equal, checked — with their fired rules by :func:`write_entries`, which writes whole iterations.
-
-    Nothing of another iteration is touched, and the fired rules of ``todo`` are checked to be still
-    absent under the write lock (on PostgreSQL the run's row is locked: one replay of a run at a time)."""
-    its, heads, waits, fired = Iteration.__table__, Deadlock.__table__, DeadlockWait.__table__, FiredRule.__table__
-    runs = Run.__table__
-    conn.execute(select(runs.c.id).where(runs.c.id == run_id).with_for_update())
-    present = conn.scalars(select(fired.c.iteration).where(
-        fired.c.run_id == run_id, fired.c.iteration.between(todo[0], todo[-1])).group_by(fired.c.iteration))
-    if set(todo).intersection(present):
-        raise StoreError(f"run {run_id}: another replay stored fired rules of these iterations meanwhile; "
-                         "nothing was written, run the command again")
-    for start in range(0, len(todo), 500):
-        chunk = todo[start:start + 500]
-        for table, column in ((waits, waits.c.iteration), (heads, heads.c.iteration), (its, its.c.number)):
-            conn.execute(delete(table).where(table.c.run_id == run_id, column.in_(chunk)))
-
-
-def finish_replay(conn: Connection, run_id: int) -> None:
-    """In the replay's transaction, last: once every iteration of the run has its fired rules, its
-    ``trace_level`` becomes ``full`` — it then holds exactly what a run stored in full holds."""
-    its, fired, runs = Iteration.__table__, FiredRule.__table__, Run.__table__
-    stored = select(fired.c.iteration).where(fired.c.run_id == its.c.run_id, fired.c.iteration == its.c.number)
-    missing = conn.scalar(select(func.count()).select_from(its).where(
-        its.c.run_id == run_id, its.c.fired_count > 0, ~stored.exists()))
-    if not missing:
-        conn.execute(update(runs).where(runs.c.id == run_id, runs.c.trace_level.is_distinct_from(
-            TraceLevel.FULL.value)).values(trace_level=TraceLevel.FULL.value))
 
 
 # -- replaying in memory (truss-des audit) ------------------------------------------------------------

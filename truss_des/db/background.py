@@ -20,6 +20,13 @@ Protocol, over one socket pair, each message a pickle behind an 8-byte length:
 * child -> main: ``("ok", seq)`` once batch ``seq`` is committed, or ``("error", seq, message)`` —
   the StoreError message the in-process writer would have raised — after which the child exits.
 
+One-transaction mode (``BackgroundWriter(database, one_transaction=True)``, for ``truss-des replay``, whose
+iterations must be stored all or none): the first message is ``(ONE_TRANSACTION, database)``, the child
+writes every batch and runs every ``("call", seq, function, args)`` — ``function(connection, *args)``, a
+module-level function pickled by reference — in one transaction, replies ``("ok", seq)`` once each is
+*written*, and commits only at ``("commit", seq)`` (its ``"ok"`` then means committed). A stream that ends
+without it, an error, or a SIGKILL rolls everything back.
+
 Why the main process does its I/O itself, never blocking, on the simulating thread: I/O threads made
 every hand-over a GIL switch, and each switch waited for the scheduler of a machine whose other core
 was busy with the child, which cost more than SQLite did. So messages are queued in memory and moved
