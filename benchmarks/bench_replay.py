@@ -13,7 +13,8 @@ its trace stored):
    original run's writer process works on another core; the replay is one process).
 
 The two are interleaved in each repetition so that both see the same machine; the best of ``--repeat``
-is reported. The replayed file is checked to hold exactly the full file's fired rules.
+of each is reported, and the ratio of each repetition's pair with their median (on a loaded machine the
+pairs say more than the bests). The replayed file is checked to hold exactly the full file's fired rules.
 
 Run: ``python benchmarks/bench_replay.py`` (``--repeat K``; ``--set FIELD=VALUE`` changes the run, default
 method e, 7 HOSVs, seed 3: 1000 iterations, some 286 000 fired rules).
@@ -24,6 +25,7 @@ from __future__ import annotations
 import argparse
 import shutil
 import sqlite3
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -81,7 +83,9 @@ def main() -> None:
           f"{rows} fired rules (replayed rows checked equal to the stored ones)")
     print(f"original run, stored at --trace full (background writer): {ow:6.2f} s wall, {oc:6.2f} s CPU in this process")
     print(f"replay of all its iterations into an --trace iterations copy: {rw:6.2f} s wall, {rc:6.2f} s CPU")
-    print(f"replay / original: {rw / ow:.2f} (target <= 1.00); best of {args.repeat}")
+    ratios = sorted(r[0] / o[0] for o, r in zip(originals, replays))
+    print(f"replay / original: {rw / ow:.2f} best against best (target <= 1.00); per repetition "
+          f"{', '.join(f'{x:.2f}' for x in ratios)}, median {statistics.median(ratios):.2f}; {args.repeat} repetitions")
 
 
 if __name__ == "__main__":
