@@ -153,6 +153,10 @@ FAST: dict[str, frozenset[str] | None] = {
         "test_an_unknown_executor_or_a_dask_sweep_without_scheduler_is_refused_before_writing",
         "test_a_failing_run_is_recorded_as_failed_and_the_others_complete",
     }),
+    "test_replay.py": frozenset({  # the pure parts; the replays themselves simulate and store runs
+        "test_parse_iterations",
+        "test_first_difference_names_the_first_differing_column_and_tolerates_old_nulls",
+    }),
     "test_cli_run.py": None,
     "test_stopping.py": None,
     "test_dependencies.py": None,

@@ -360,6 +360,8 @@ def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None =
     todo = [n for n in numbers if not has_trace(trace, n)]
     if not todo:
         return ReplayResult(run_id, first, last, (), skipped, 0, 0, 0, stored_level(run.trace_level))
+    with database.connect(check_schema=True, doing="storing the replayed trace in"):
+        pass  # writable, at this version's schema: refused now, not after the simulation (nothing is changed)
     records = _checked(run, trace, todo, progress, stop)
     writer = _start_writer(database) if background else None
     if writer is None:
@@ -425,7 +427,7 @@ def _write(database: Database, run: StoredRun, todo: list[int], batches: Iterato
     """In this process: the checked batches, kept until the last one is checked, then written in one transaction."""
     entries = [entry for batch in batches for entry in batch]
     fired = heads = done = 0
-    with database.connect(check_schema=True, doing="storing the replayed trace in") as conn, conn.begin():
+    with database.connect(doing="storing the replayed trace in") as conn, conn.begin():
         prepare_replay(conn, run.id, todo)
         for start in range(0, len(entries), 100):
             batch = entries[start:start + 100]
