@@ -42,7 +42,15 @@ from sqlalchemy import Connection
 
 from truss_des.config import Config, ConfigError, build_config
 from truss_des.db.database import Database, Target, reading
-from truss_des.db.replayed import StoredRule, StoredRun, StoredTrace, finish_replay, prepare_replay
+from truss_des.db.replayed import (
+    StoredRule,
+    StoredRun,
+    StoredTrace,
+    check_writable,
+    finish_replay,
+    prepare_replay,
+    write_replayed,
+)
 from truss_des.db.replayed import stored_run as _stored_run
 from truss_des.db.replayed import stored_trace
 from truss_des.db.writer import (
@@ -54,7 +62,6 @@ from truss_des.db.writer import (
     deadlock_rows,
     fired_rows,
     iteration_row,
-    write_entries,
 )
 from truss_des.errors import StoreError
 from truss_des.sim.learner import LearningRun
@@ -360,8 +367,7 @@ def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None =
     todo = [n for n in numbers if not has_trace(trace, n)]
     if not todo:
         return ReplayResult(run_id, first, last, (), skipped, 0, 0, 0, stored_level(run.trace_level))
-    with database.connect(check_schema=True, doing="storing the replayed trace in"):
-        pass  # writable, at this version's schema: refused now, not after the simulation (nothing is changed)
+    check_writable(database)  # refused now, not after the simulation
     records = _checked(run, trace, todo, progress, stop)
     writer = _start_writer(database) if background else None
     if writer is None:
@@ -426,18 +432,8 @@ def _write(database: Database, run: StoredRun, todo: list[int], batches: Iterato
            progress: Progress | None) -> tuple[int, int]:
     """In this process: the checked batches, kept until the last one is checked, then written in one transaction."""
     entries = [entry for batch in batches for entry in batch]
-    fired = heads = done = 0
-    with database.connect(doing="storing the replayed trace in") as conn, conn.begin():
-        prepare_replay(conn, run.id, todo)
-        for start in range(0, len(entries), 100):
-            batch = entries[start:start + 100]
-            fired += write_entries(conn, batch)
-            heads += sum(len(entry[2]) for entry in batch if entry[0][1] not in already)
-            done += len(batch)
-            if progress is not None:
-                progress("writing", done, len(entries))
-        finish_replay(conn, run.id)
-    return fired, heads
+    fired = write_replayed(database, run.id, todo, entries, progress)
+    return fired, sum(len(entry[2]) for entry in entries if entry[0][1] not in already)
 
 
 # -- replaying in memory (truss-des audit) ------------------------------------------------------------

@@ -1,20 +1,22 @@
 """The database side of a replay (:mod:`truss_des.replay`): what is stored of a run, read for the comparison,
 and the changes of the one transaction that stores a replayed trace.
 
-Nothing here simulates, and the fired rules are only counted, never read or written here: they are written by
-:func:`truss_des.db.writer.write_entries`, the writer of every run, and counted through the ``fired_rules``
-table (or a view of that name), so this module works whatever stores them.
+Nothing here simulates. The fired rules are only counted here (through the ``fired_rules`` table, or a view
+of that name) and written only through :func:`truss_des.db.writer.write_entries`, the writer of every run,
+so this module works whatever stores them.
 """
 
 from __future__ import annotations
 
 from collections import namedtuple
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from sqlalchemy import Connection, delete, func, select, update
 
+from truss_des.db.database import Database
 from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
-from truss_des.db.writer import DEADLOCK_COLUMNS, ITERATION_COLUMNS, WAIT_COLUMNS
+from truss_des.db.writer import DEADLOCK_COLUMNS, ITERATION_COLUMNS, WAIT_COLUMNS, write_entries
 from truss_des.errors import StoreError
 from truss_des.vocabulary import TraceLevel
 
@@ -125,3 +127,26 @@ def finish_replay(conn: Connection, run_id: int) -> None:
     if not missing:
         conn.execute(update(runs).where(runs.c.id == run_id, runs.c.trace_level.is_distinct_from(
             TraceLevel.FULL.value)).values(trace_level=TraceLevel.FULL.value))
+
+
+def check_writable(database: Database) -> None:
+    """Refuse, as a store would, a database the replay could not write (read-only, another schema): a write
+    that changes nothing, before anything is simulated."""
+    with database.connect(check_schema=True, doing="storing the replayed trace in"):
+        pass
+
+
+def write_replayed(database: Database, run_id: int, todo: list[int], entries: list,
+                   progress: Callable[[str, int, int], None] | None = None) -> int:
+    """The in-process form of the replay's transaction: :func:`prepare_replay`, the entries through
+    :func:`write_entries` (a hundred iterations at a time, reported to ``progress``), :func:`finish_replay`,
+    committed together. Returns the fired-rule rows written."""
+    fired = 0
+    with database.connect(doing="storing the replayed trace in") as conn, conn.begin():
+        prepare_replay(conn, run_id, todo)
+        for start in range(0, len(entries), 100):
+            fired += write_entries(conn, entries[start:start + 100])
+            if progress is not None:
+                progress("writing", min(start + 100, len(entries)), len(entries))
+        finish_replay(conn, run_id)
+    return fired
