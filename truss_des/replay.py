@@ -48,6 +48,7 @@ from truss_des.db.replayed import (
     StoredTrace,
     check_writable,
     finish_replay,
+    iterations_without_trace,
     prepare_replay,
     write_replayed,
 )
@@ -361,6 +362,7 @@ def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None =
         run = stored_run(conn, run_id)
         first, last = check_range(run, iterations)
         trace = stored_trace(conn, run_id, last)
+        missing = iterations_without_trace(conn, run_id)
     numbers = range(first, last + 1)
     check_whole(trace, numbers, run_id)
     skipped = tuple(n for n in numbers if has_trace(trace, n))
@@ -374,8 +376,8 @@ def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None =
         fired, heads = _write(database, run, todo, records, trace.deadlocks, progress)
     else:
         fired, heads = _write_behind(writer, run, todo, records, trace.deadlocks)
-    with reading(database) as conn:
-        level = stored_level(stored_run(conn, run_id).trace_level)
+    # what finish_replay decided in the transaction: full once no iteration lacks its fired rules
+    level = TraceLevel.FULL.value if set(missing) <= set(todo) else stored_level(run.trace_level)
     return ReplayResult(run_id, first, last, tuple(todo), skipped, todo[-1], fired, heads, level)
 
 

@@ -117,14 +117,19 @@ def prepare_replay(conn: Connection, run_id: int, todo: list[int]) -> None:
             conn.execute(delete(table).where(table.c.run_id == run_id, column.in_(chunk)))
 
 
+def iterations_without_trace(conn: Connection, run_id: int) -> list[int]:
+    """The run's iterations that fired rules but have none stored, in order."""
+    its, fired = Iteration.__table__, FiredRule.__table__
+    stored = select(fired.c.iteration).where(fired.c.run_id == its.c.run_id, fired.c.iteration == its.c.number)
+    return list(conn.scalars(select(its.c.number).where(its.c.run_id == run_id, its.c.fired_count > 0,
+                                                        ~stored.exists()).order_by(its.c.number)))
+
+
 def finish_replay(conn: Connection, run_id: int) -> None:
     """In the replay's transaction, last: once every iteration of the run has its fired rules, its
     ``trace_level`` becomes ``full`` — it then holds exactly what a run stored in full holds."""
-    its, fired, runs = Iteration.__table__, FiredRule.__table__, Run.__table__
-    stored = select(fired.c.iteration).where(fired.c.run_id == its.c.run_id, fired.c.iteration == its.c.number)
-    missing = conn.scalar(select(func.count()).select_from(its).where(
-        its.c.run_id == run_id, its.c.fired_count > 0, ~stored.exists()))
-    if not missing:
+    runs = Run.__table__
+    if not iterations_without_trace(conn, run_id):
         conn.execute(update(runs).where(runs.c.id == run_id, runs.c.trace_level.is_distinct_from(
             TraceLevel.FULL.value)).values(trace_level=TraceLevel.FULL.value))
 
