@@ -46,7 +46,6 @@ from truss_des.db.replayed import (
     StoredRule,
     StoredRun,
     StoredTrace,
-    check_writable,
     finish_replay,
     iterations_without_trace,
     prepare_replay,
@@ -369,7 +368,7 @@ def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None =
     todo = [n for n in numbers if not has_trace(trace, n)]
     if not todo:
         return ReplayResult(run_id, first, last, (), skipped, 0, 0, 0, stored_level(run.trace_level))
-    check_writable(database)  # refused now, not after the simulation
+    # no write check up front: Database.connect's would switch a SQLite file to WAL, a change even on refusal
     records = _checked(run, trace, todo, progress, stop)
     writer = _start_writer(database) if background else None
     if writer is None:
