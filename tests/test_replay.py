@@ -163,6 +163,16 @@ def test_replay_on_postgresql_stores_the_full_runs_rows(pg_url, name):  # noqa: 
     assert audited.exit_code == 0 and json.loads(audited.output)["notes"] == []
 
 
+# the compact trace's storage tables: their dictionary ids follow the order the rows were written in,
+# which a replay in several ranges changes; what they hold is compared through the view fired_rules
+STORAGE = ("fired_compact", "fired_rules_wide", "strength_values", "delta_values")
+
+
+def logical(tables: dict[str, list[tuple]]) -> dict[str, list[tuple]]:
+    """A dump without the compact trace's storage tables (the view fired_rules stays in it)."""
+    return {name: rows for name, rows in tables.items() if name not in STORAGE}
+
+
 # -- sub-ranges, skipping, stopping early ---------------------------------------------------------------
 
 def test_a_sub_range_stores_only_its_iterations_and_simulates_no_further(tmp_path):
@@ -181,7 +191,7 @@ def test_a_sub_range_stores_only_its_iterations_and_simulates_no_further(tmp_pat
     assert result.exit_code == 0, result.output
     assert "skipped iterations 3–5: their fired rules are stored already" in result.output
     assert "replayed iterations 1–2, 6–15" in result.output
-    assert dump(f"sqlite:///{lower}") == reference
+    assert logical(dump(f"sqlite:///{lower}")) == logical(reference)
 
 
 def test_a_single_iteration_and_the_last_one(tmp_path):
