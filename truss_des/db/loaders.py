@@ -108,3 +108,12 @@ def load_view(url: Target, name: str, run_id: Any = None) -> pd.DataFrame:
 
 __all__ = ["load_sweeps", "load_runs", "load_iterations", "load_fired_rules", "load_deadlocks", "load_waits",
            "load_rules", "load_view"]
+
+
+def load_optima(url: Target) -> pd.DataFrame:
+    """The optima (``truss-des optimum``): hosv, geometry, config_fingerprint, steps, bound_kind, lower_bound,
+    schedule (JSON text), created_at and how each was found, ordered by geometry and hosv."""
+    from truss_des.db.optima import load_optima as load
+
+    with reading(url) as connection:
+        return load(connection)

@@ -244,5 +244,40 @@ class RuleStrength(Base):
     final_strength: Mapped[float] = mapped_column(Double)
 
 
+BOUND_KINDS = ("exact", "lower", "upper")  # truss_des.optimum.optimum.BOUND_KINDS
+
+
+class OptimumRow(Base):
+    """The fewest steps N HOSVs need in one world with global information (``truss-des optimum``).
+
+    One row per world (``config_fingerprint``: the fingerprint of the configuration with every
+    non-world field at its default, truss_des/optimum/optimum.py ``world_config``). ``bound_kind``:
+    ``exact`` (steps = lower_bound, proven), ``upper`` (steps is the best schedule found, lower_bound
+    is proven), ``lower`` (no schedule found: steps NULL). ``schedule``: JSON text, a list per HOSV of
+    its action (0-3) at each step.
+    """
+
+    __tablename__ = "optima"
+    __table_args__ = (CheckConstraint(_one_of("bound_kind", BOUND_KINDS), name="bound_kind"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    hosv: Mapped[int] = mapped_column(Integer)
+    geometry: Mapped[str] = mapped_column(String(16))
+    config_fingerprint: Mapped[str] = mapped_column(String(32), unique=True)
+    steps: Mapped[int | None] = mapped_column(Integer)
+    bound_kind: Mapped[str] = mapped_column(String(8))
+    lower_bound: Mapped[int] = mapped_column(Integer)
+    schedule: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[datetime]
+    # after the columns other code relies on: how it was found
+    triangles: Mapped[int] = mapped_column(Integer)
+    config: Mapped[dict[str, Any]]
+    time_limit: Mapped[float] = mapped_column(Double)
+    solve_seconds: Mapped[float] = mapped_column(Double)
+    expanded: Mapped[int] = mapped_column(BigInteger)
+    model_revision: Mapped[int] = mapped_column(Integer)
+    package_version: Mapped[str] = mapped_column(String(64))
+
+
 TABLES = [Sweep.__table__, Run.__table__, Iteration.__table__, FiredRule.__table__, Deadlock.__table__,
           DeadlockWait.__table__, RuleStrength.__table__]

@@ -120,6 +120,20 @@ class State:
                         None if h[BLOCKED] is None else t - h[BLOCKED]) for h in self.hosvs)
         return people, tuple(self.placed), tuple(self.fixed), tuple(self.connected), self.stock
 
+    def split_key(self) -> tuple[tuple, tuple[int, ...]]:
+        """:meth:`key` as (everything but the waits' ages, the ages): for dominance between states.
+
+        A state whose waits are all at most as old as another's, with the rest equal, has every
+        future the other has (the deadlock check is the only reader of an age, and it is monotone),
+        so a search may drop the older one when it was not reached sooner.
+        """
+        t = self.t
+        people = tuple((h[POS], h[TASK], h[TARGET], h[AT], h[CARRY], h[WAIT] is None, h[BLOCKED] is None)
+                       for h in self.hosvs)
+        ages = tuple(age for h in self.hosvs for age in (0 if h[WAIT] is None else t - h[WAIT],
+                                                          0 if h[BLOCKED] is None else t - h[BLOCKED]))
+        return (people, tuple(self.placed), tuple(self.fixed), tuple(self.connected), self.stock), ages
+
     def by_label(self) -> list[list]:
         found: list[list] = [None] * len(self.hosvs)  # type: ignore[list-item]
         for h in self.hosvs:

@@ -37,6 +37,7 @@ class Node:
     state: State
     parent: Node | None
     actions: tuple[int, ...] | None  # by label, the actions that led here from the parent
+    dead: bool = False  # dominated by a state found later (Frontier): skipped when popped
 
 
 @dataclass
@@ -190,24 +191,137 @@ def greedy_choices(s: State) -> list[tuple[int, ...]]:
     return result
 
 
-# --- the searches -------------------------------------------------------------------------------------
+# --- a coordinated team: the upper bound's starting point ---------------------------------------------
 
-def beam_search(g: Geometry, width: int = 64, deadline: float | None = None) -> Node | None:
-    """The first complete state a beam search of ``width`` reaches (an upper bound), or None."""
-    layer = [Node(model.initial(g), None, None)]
-    while layer:
+def team_policy(s: State, connectors: int, builders: int) -> tuple[int, ...]:
+    """A coordinated team's joint action: at most ``connectors`` HOSVs connect and ``builders`` carry at once.
+
+    Idle HOSVs at the JEM, in decision order, first make up the connectors, then fetch beams while
+    fewer than ``builders`` are out with one; holders wait until their beam is fixed and go back;
+    connectors go on to the next vertex. Not optimal, only feasible often: a starting incumbent.
+    """
+    active = sum(1 for h in s.hosvs if h[TASK] == CONNECT and not s.connected[h[TARGET]])
+    carrying = sum(1 for h in s.hosvs if h[CARRY])
+    free_vertex = any(claim is None and not done for claim, done in zip(s.vertex_claim, s.connected))
+    stock = s.stock
+    joint = [STAY] * len(s.hosvs)
+    for h in s.hosvs:
+        task, at, label = h[TASK], h[AT], h[LABEL]
+        if h[POS] == 0 and task is None:
+            if active < connectors and free_vertex:
+                joint[label], active = GO_CONNECT, active + 1
+            elif stock and carrying < builders:
+                joint[label], carrying, stock = BRING_BEAM, carrying + 1, stock - 1
+        elif task == BUILD:
+            joint[label] = (STAY if at else BRING_BEAM) if h[CARRY] else GO_BACK
+        elif task == CONNECT:
+            if not at or not s.connected[h[TARGET]]:
+                joint[label] = GO_CONNECT if not at else STAY
+            else:
+                joint[label] = GO_CONNECT if free_vertex else GO_BACK
+        elif h[POS]:
+            joint[label] = GO_BACK
+    return tuple(joint)
+
+
+def rollout(g: Geometry, node: Node, connectors: int, builders: int, deadline: float | None = None) -> Node | None:
+    """Follow :func:`team_policy` from ``node`` to the end: the complete node, or None."""
+    while node.state.outcome is None:
         if deadline is not None and time.monotonic() > deadline:
             return None
+        joint = team_policy(node.state, connectors, builders)
+        node = Node(model.step(g, node.state, joint), node, joint)
+    return node if node.state.outcome == "complete" else None
+
+
+def best_team(g: Geometry, deadline: float | None = None) -> Node | None:
+    """The fastest of the coordinated teams of :func:`team_policy` over its two parameters."""
+    best = None
+    root = Node(model.initial(g), None, None)
+    for connectors in (1, 2, 3):
+        for builders in range(2, g.hosv + 1):
+            if connectors + 1 > g.hosv:
+                continue
+            done = rollout(g, root, connectors, builders, deadline)
+            if done is not None and (best is None or done.state.t < best.state.t):
+                best = done
+    return best
+
+
+# --- the searches -------------------------------------------------------------------------------------
+
+def beam_search(g: Geometry, width: int = 8, deadline: float | None = None,
+                team: tuple[int, int] = (1, 3)) -> Node | None:
+    """A beam search over :func:`greedy_choices`, ranking each state by where the coordinated team of
+    :func:`team_policy` (parameters ``team``) would finish from it: the best complete node found, or None.
+
+    Every state kept is rolled out to the end; the best finished rollout is the incumbent, and the
+    ``width`` states whose rollouts finish soonest (then the most progress) go on to the next step.
+    """
+    root = Node(model.initial(g), None, None)
+    best = rollout(g, root, *team, deadline)
+    layer = [root]
+    while layer:
         ranked: dict = {}
         for node in layer:
             for joint, nxt, key in successors(g, node.state, greedy_choices):
+                if deadline is not None and time.monotonic() > deadline:
+                    return best
+                child = Node(nxt, node, joint)
                 if nxt.outcome == "complete":
-                    return Node(nxt, node, joint)
-                if key not in ranked:
-                    score = (lower_bound(g, nxt), -nxt.count, -sum(nxt.placed), len(ranked))
-                    ranked[key] = (score, Node(nxt, node, joint))
+                    if best is None or nxt.t < best.state.t:
+                        best = child
+                    continue
+                if key in ranked:
+                    continue
+                if best is not None and nxt.t + lower_bound(g, nxt) >= best.state.t:
+                    continue
+                done = rollout(g, child, *team, deadline)
+                finish = done.state.t if done is not None else 1 << 20
+                if done is not None and (best is None or finish < best.state.t):
+                    best = done
+                ranked[key] = ((finish, -nxt.count, -sum(nxt.placed), len(ranked)), child)
         layer = [node for _, node in sorted(ranked.values(), key=lambda item: item[0])[:width]]
-    return None
+    return best
+
+
+def best_team_parameters(g: Geometry) -> tuple[int, int]:
+    best, chosen = None, (1, min(3, g.hosv))
+    root = Node(model.initial(g), None, None)
+    for connectors in (1, 2, 3):
+        for builders in range(2, g.hosv + 1):
+            done = rollout(g, root, connectors, builders)
+            if done is not None and (best is None or done.state.t < best):
+                best, chosen = done.state.t, (connectors, builders)
+    return chosen
+
+
+class Frontier:
+    """The states seen, by :meth:`State.split_key`: per core, the (steps, ages) not dominated by another.
+
+    An entry (t', a') dominates (t, a) when t' <= t and every age of a' is at most that of a: the
+    dominated state can do nothing the other cannot, no sooner (:meth:`State.split_key`).
+    """
+
+    def __init__(self) -> None:
+        self.seen: dict[tuple, list[list]] = {}
+
+    def admit(self, state: State, node: Node) -> bool:
+        core, ages = state.split_key()
+        entries = self.seen.setdefault(core, [])
+        t = state.t
+        for other_t, other_ages, _ in entries:
+            if other_t <= t and all(x <= y for x, y in zip(other_ages, ages)):
+                return False
+        kept = []
+        for entry in entries:
+            if t <= entry[0] and all(x <= y for x, y in zip(ages, entry[1])):
+                entry[2].dead = True
+            else:
+                kept.append(entry)
+        kept.append([t, ages, node])
+        self.seen[core] = kept
+        return True
 
 
 def astar(g: Geometry, incumbent: Node | None, deadline: float) -> SearchResult:
@@ -215,45 +329,48 @@ def astar(g: Geometry, incumbent: Node | None, deadline: float) -> SearchResult:
     bound = incumbent.state.t if incumbent is not None else g.max_steps
     start = model.initial(g)
     counter = itertools.count()
-    h0 = lower_bound(g, start)
-    open_list = [(h0, 0, next(counter), Node(start, None, None))]
-    best_g = {start.key(): 0}
+    root = Node(start, None, None)
+    open_list = [(lower_bound(g, start), 0, next(counter), root)]
+    frontier = Frontier()
+    frontier.admit(start, root)
     expanded = 0
     while open_list:
-        f, neg_g, _, node = open_list[0]
+        f, _, _, node = open_list[0]
         if f >= bound:  # nothing left below the incumbent: it is optimal
             open_list = []
             break
         if time.monotonic() > deadline:
             break
         heapq.heappop(open_list)
-        s = node.state
-        if best_g.get(s.key(), 1 << 30) < s.t:
+        if node.dead:
             continue
+        s = node.state
         if s.outcome == "complete":
             return SearchResult(s.t, s.t, True, schedule_of(node, g.hosv), expanded)
         expanded += 1
-        for joint, nxt, key in successors(g, s, full_choices):
-            t = nxt.t
-            if best_g.get(key, 1 << 30) <= t:
-                continue
+        for joint, nxt, _key in successors(g, s, full_choices):
             h = 0 if nxt.outcome == "complete" else lower_bound(g, nxt)
-            if t + h >= bound:
+            if nxt.t + h >= bound:
                 continue
-            best_g[key] = t
-            heapq.heappush(open_list, (t + h, -t, next(counter), Node(nxt, node, joint)))
+            child = Node(nxt, node, joint)
+            if frontier.admit(nxt, child):
+                heapq.heappush(open_list, (nxt.t + h, -nxt.t, next(counter), child))
+    open_list = [entry for entry in open_list if not entry[3].dead]
     schedule = schedule_of(incumbent, g.hosv) if incumbent is not None else None
     steps = incumbent.state.t if incumbent is not None else None
     if not open_list:  # proven: nothing shorter than the incumbent exists
         return SearchResult(steps, steps if steps is not None else bound, steps is not None, schedule, expanded)
-    return SearchResult(steps, min(open_list[0][0], bound), False, schedule, expanded)
+    return SearchResult(steps, min(min(entry[0] for entry in open_list), bound), False, schedule, expanded)
 
 
-def solve(g: Geometry, time_limit: float, width: int = 64) -> SearchResult:
+def solve(g: Geometry, time_limit: float, width: int = 8) -> SearchResult:
     """The optimum within ``time_limit`` seconds: exact, or a proven lower bound and the best schedule found."""
     began = time.monotonic()
     deadline = began + time_limit
-    incumbent = beam_search(g, width, deadline)
+    incumbent = best_team(g, deadline)
+    found = beam_search(g, width, began + time_limit / 2, best_team_parameters(g))
+    if found is not None and (incumbent is None or found.state.t < incumbent.state.t):
+        incumbent = found
     result = astar(g, incumbent, deadline)
     result.seconds = time.monotonic() - began
     return result
