@@ -7,6 +7,7 @@ import typer
 
 from truss_des.cli import audit as audit_command
 from truss_des.cli import db as db_command
+from truss_des.cli import optimum as optimum_command
 from truss_des.cli import query as query_command
 from truss_des.cli import report as report_command
 from truss_des.cli import run as run_command
@@ -39,6 +40,7 @@ app.add_typer(db_command.app, name="db")
 app.command("sweep")(sweep_command.sweep)
 app.command("audit")(audit_command.audit)
 app.command("report")(report_command.report)
+app.command("optimum")(optimum_command.optimum)
 
 
 def main() -> None:  # pragma: no cover - console entry
