@@ -126,10 +126,19 @@ def lower_bound(g: Geometry, s: State) -> int:
 
 # --- successors ---------------------------------------------------------------------------------------
 
-def successors(g: Geometry, s: State, choices: Callable[[State], list[tuple[int, ...]]]):
-    """(actions by label, next state) for each joint action of ``choices``; deadlocks and caps left out."""
+class OutOfTime(Exception):
+    """The deadline passed in the middle of an expansion."""
+
+
+def successors(g: Geometry, s: State, choices: Callable[[State], list[tuple[int, ...]]],
+               deadline: float | None = None):
+    """(actions by label, next state) for each joint action of ``choices``; deadlocks and caps left out.
+
+    Raises :class:`OutOfTime` when ``deadline`` passes (checked every 64 joint actions)."""
     seen: set = set()
-    for joint in choices(s):
+    for number, joint in enumerate(choices(s)):
+        if deadline is not None and not number % 64 and time.monotonic() > deadline:
+            raise OutOfTime
         nxt = model.step(g, s, joint)
         if nxt.outcome in ("deadlock", "step_cap"):
             continue
@@ -347,14 +356,20 @@ def astar(g: Geometry, incumbent: Node | None, deadline: float) -> SearchResult:
         s = node.state
         if s.outcome == "complete":
             return SearchResult(s.t, s.t, True, schedule_of(node, g.hosv), expanded)
+        children = []
+        try:
+            for joint, nxt, _key in successors(g, s, full_choices, deadline):
+                h = 0 if nxt.outcome == "complete" else lower_bound(g, nxt)
+                if nxt.t + h < bound:
+                    children.append((nxt.t + h, nxt, joint))
+        except OutOfTime:  # the node stays open, unexpanded: the lower bound below still holds
+            heapq.heappush(open_list, (f, -s.t, next(counter), node))
+            break
         expanded += 1
-        for joint, nxt, _key in successors(g, s, full_choices):
-            h = 0 if nxt.outcome == "complete" else lower_bound(g, nxt)
-            if nxt.t + h >= bound:
-                continue
+        for child_f, nxt, joint in children:
             child = Node(nxt, node, joint)
             if frontier.admit(nxt, child):
-                heapq.heappush(open_list, (nxt.t + h, -nxt.t, next(counter), child))
+                heapq.heappush(open_list, (child_f, -nxt.t, next(counter), child))
     open_list = [entry for entry in open_list if not entry[3].dead]
     schedule = schedule_of(incumbent, g.hosv) if incumbent is not None else None
     steps = incumbent.state.t if incumbent is not None else None
