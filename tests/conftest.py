@@ -156,6 +156,16 @@ FAST: dict[str, frozenset[str] | None] = {
     "test_cli_run.py": None,
     "test_stopping.py": None,
     "test_dependencies.py": None,
+    "test_optimum.py": frozenset({  # the brute force and the searches take seconds: whole suite only
+        "test_the_model_reads_the_geometry_and_space_of_the_simulation",
+        "test_the_world_fingerprint_ignores_what_cannot_change_the_world",
+        "test_bad_input_is_exit_2_with_a_clear_message_and_nothing_written",
+        "test_a_missing_hosv_is_a_usage_error",
+        "test_a_schedule_one_step_short_does_not_complete",
+    }),
+    "test_optimum_store.py": frozenset({
+        "test_a_bound_is_reused_only_by_a_request_with_no_longer_time_limit",
+    }),
 }
 
 

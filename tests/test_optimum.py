@@ -164,9 +164,9 @@ def test_a_schedule_one_step_short_does_not_complete(form):
 
 
 def test_bounds_when_the_time_limit_comes_first():
-    """The default truss with 5 HOSVs in one second: labelled bounds, lower below upper, the schedule replays."""
+    """The default truss with 5 HOSVs in five seconds: labelled bounds, lower below upper, the schedule replays."""
     config = build_config({"hosv": 5})
-    optimum = compute(config, time_limit=1.0)
+    optimum = compute(config, time_limit=5.0)
     assert optimum.bound_kind == "upper" and optimum.lower_bound < optimum.steps
     episode = replay(config, optimum.schedule)
     assert episode.outcome is Outcome.COMPLETE and episode.steps == optimum.steps

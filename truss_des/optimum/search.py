@@ -108,6 +108,7 @@ def lower_bound(g: Geometry, s: State) -> int:
         slots.sort()
         free_cells.sort(reverse=True)
         best = max(best, max(slot + cell for slot, cell in zip(slots, free_cells)))
+    best = max(best, -(-work(g, s) // len(s.hosvs)))
     for vertex in range(g.vertices):
         if s.connected[vertex]:
             continue
@@ -122,6 +123,41 @@ def lower_bound(g: Geometry, s: State) -> int:
             cell = g.vertex_cell[vertex]
             best = max(best, min(abs(cell - h[POS]) or 1 for h in s.hosvs))
     return best
+
+
+def work(g: Geometry, s: State) -> int:
+    """A lower bound on the HOSV-steps of travel the truss still needs (N HOSVs do at most N a step).
+
+    Each step an HOSV moves at most one cell, in one direction, so the steps left are at least this
+    divided by N. Two kinds of steps, never the same step:
+
+    * *carrying a beam outward*: every location still without its beam gets it by a last trip that
+      starts at the JEM (0) or, for a beam on board now, where that beam is now; so together at
+      least the sum of the unplaced locations' cells minus the positions of the beams on board;
+    * *coming home*: every pick-up from the JEM's stock beyond one each by the HOSVs idle at the JEM
+      now needs an HOSV to arrive at the JEM first — one that is out now (at least its distance,
+      once) or one that has just made a last delivery (at least that location's cell, once per
+      location) — so at least the cheapest ``stock - idle`` of those. A trip that brings a beam back
+      to the stock adds a pick-up and an arrival, which cancel.
+    """
+    unplaced = [g.beam_cell[b] for b in range(g.beams) if not s.placed[b]]
+    outward = sum(unplaced)
+    idle = 0
+    comebacks = list(unplaced)
+    for h in s.hosvs:
+        pos = h[POS]
+        if h[CARRY] and not h[AT]:
+            outward -= pos
+        if pos == 0 and not h[CARRY]:
+            idle += 1
+        elif pos:
+            comebacks.append(pos)
+    needed = s.stock - idle
+    total = max(outward, 0)
+    if needed > 0:
+        comebacks.sort()
+        total += sum(comebacks[:needed])
+    return total
 
 
 # --- successors ---------------------------------------------------------------------------------------
@@ -383,9 +419,15 @@ def solve(g: Geometry, time_limit: float, width: int = 8) -> SearchResult:
     began = time.monotonic()
     deadline = began + time_limit
     incumbent = best_team(g, deadline)
-    found = beam_search(g, width, began + time_limit / 2, best_team_parameters(g))
-    if found is not None and (incumbent is None or found.state.t < incumbent.state.t):
-        incumbent = found
+    team = best_team_parameters(g)
+    for beam_width in (width, 4 * width):  # a wider second pass while half the time is left
+        if time.monotonic() > began + time_limit / 4:
+            break
+        found = beam_search(g, beam_width, began + time_limit / 2, team)
+        if found is not None and (incumbent is None or found.state.t < incumbent.state.t):
+            incumbent = found
+        if incumbent is not None and incumbent.state.t <= lower_bound(g, model.initial(g)):
+            break  # it meets the lower bound of the start: optimal already
     result = astar(g, incumbent, deadline)
     result.seconds = time.monotonic() - began
     return result
