@@ -396,8 +396,9 @@ def astar(g: Geometry, incumbent: Node | None, deadline: float) -> SearchResult:
         try:
             for joint, nxt, _key in successors(g, s, full_choices, deadline):
                 h = 0 if nxt.outcome == "complete" else lower_bound(g, nxt)
-                if nxt.t + h < bound:
-                    children.append((nxt.t + h, nxt, joint))
+                child_f = max(nxt.t + h, f)  # pathmax: a path through the child is one through this node
+                if child_f < bound:
+                    children.append((child_f, nxt, joint))
         except OutOfTime:  # the node stays open, unexpanded: the lower bound below still holds
             heapq.heappush(open_list, (f, -s.t, next(counter), node))
             break
