@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from truss_des.optimum import model
-from truss_des.optimum.model import AT, BUILD, CARRY, CELL, CONNECT, LABEL, POS, RETURN, TARGET, TASK, Geometry, State
+from truss_des.optimum.model import AT, BUILD, CARRY, CONNECT, LABEL, POS, RETURN, TARGET, TASK, Geometry, State
 
 STAY, BRING_BEAM, GO_CONNECT, GO_BACK = model.STAY, model.BRING_BEAM, model.GO_CONNECT, model.GO_BACK
 
