@@ -7,6 +7,7 @@ import typer
 
 from truss_des.cli import audit as audit_command
 from truss_des.cli import db as db_command
+from truss_des.cli import optimum as optimum_command
 from truss_des.cli import query as query_command
 from truss_des.cli import replay as replay_command
 from truss_des.cli import report as report_command
@@ -52,6 +53,7 @@ app.command("replay")(replay_command.replay)
 app.command("report")(report_command.report)
 app.command("runs")(runs_command.runs)
 app.command("ui")(ui_command.ui)
+app.command("optimum")(optimum_command.optimum)
 
 
 def main() -> None:  # pragma: no cover - console entry
