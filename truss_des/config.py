@@ -32,8 +32,8 @@ MODEL_REVISION = 3
 # the deadlock methods, as the strings a configuration holds; the set is spelled in truss_des.vocabulary
 Method = Literal[METHODS]  # type: ignore[valid-type]
 BUILTIN_RULE_SETS = ("paper", "complete")
-# extend here (issue 14 adds "q-learning"); LearningRun reads it through truss_des.sim.learner._deltas
-Learner = Literal["profit-sharing", "none"]
+# LearningRun reads it through truss_des.sim.learner (make_agents, reinforce); docs/model.md, 6d and open choice 13
+Learner = Literal["profit-sharing", "none", "q-learning"]
 
 
 # Fields added after a configuration's results may already be stored, with the default that computes
@@ -45,6 +45,14 @@ FINGERPRINT_NEUTRAL_DEFAULTS: tuple[tuple[str, str, Any], ...] = (
     ("learning", "positive_on", "complete"),
     ("learning", "floor", None),
     ("learning", "learner", "profit-sharing"),
+    # the Q-learning baseline's parameters (issue 14): read only when learning.learner = "q-learning"
+    ("learning", "q_alpha", 0.1),
+    ("learning", "q_gamma", 0.99),
+    ("learning", "q_epsilon", 0.1),
+    ("learning", "q_epsilon_decay", 0.99),
+    ("learning", "q_epsilon_min", 0.0),
+    ("learning", "q_initial", 0.0),
+    ("learning", "q_step_reward", 0.0),
 )
 
 
@@ -135,9 +143,39 @@ class LearningConfig(_Section):
     )
     learner: Learner = Field(
         "profit-sharing",
-        description="How strengths learn: 'profit-sharing' (Eq. 1 and the deadlock method of Fig. 3) or "
+        description="How strengths learn: 'profit-sharing' (Eq. 1 and the deadlock method of Fig. 3), "
         "'none' (untrained play: roulette at the initial strengths, no strength ever changes; "
-        "learning.method, R, G, half, positive_on and the other reinforcement fields are then ignored).",
+        "learning.method, R, G, half, positive_on and the other reinforcement fields are then ignored) or "
+        "'q-learning' (the baseline: independent tabular Q-learning, one Q value per rule, epsilon-greedy; "
+        "reads R, step_cap_reinforcement and the q_* fields, ignores the other reinforcement fields).",
+    )
+    q_alpha: float = Field(
+        0.1, gt=0, le=1, description="Q-learning: learning rate alpha. Allowed: 0 < q_alpha <= 1.",
+    )
+    q_gamma: float = Field(
+        0.99, ge=0, le=1,
+        description="Q-learning: discount gamma per fired rule (= per step in every-step firing). Allowed: 0..1.",
+    )
+    q_epsilon: float = Field(
+        0.1, ge=0, le=1,
+        description="Q-learning: exploration rate epsilon of iteration 1 (epsilon-greedy). Allowed: 0..1.",
+    )
+    q_epsilon_decay: float = Field(
+        0.99, gt=0, le=1,
+        description="Q-learning: epsilon of iteration k = max(q_epsilon_min, q_epsilon * q_epsilon_decay^(k-1)). "
+        "Allowed: 0 < q_epsilon_decay <= 1 (1 = constant epsilon).",
+    )
+    q_epsilon_min: float = Field(
+        0.0, ge=0, le=1,
+        description="Q-learning: the lowest epsilon the schedule reaches. Allowed: 0 <= q_epsilon_min <= q_epsilon.",
+    )
+    q_initial: float = Field(
+        0.0, ge=-1e6, le=1e6, description="Q-learning: the Q value every rule starts at. Allowed: -1e6..1e6.",
+    )
+    q_step_reward: float = Field(
+        0.0, ge=-1e6, le=1e6,
+        description="Q-learning: the reward of every fired rule but an iteration's last (which gets +R on "
+        "completion, -R on deadlock). Allowed: -1e6..1e6.",
     )
     half: Literal["floor", "ceil"] = Field(
         "floor",
@@ -175,6 +213,9 @@ class LearningConfig(_Section):
         if not self.clip and self.floor is None:
             raise ValueError("learning.clip = false needs learning.floor (for example 0.0): without a ceiling "
                              "or a floor, strengths go negative and roulette selection is undefined")
+        if self.q_epsilon_min > self.q_epsilon:
+            raise ValueError(f"learning.q_epsilon_min ({self.q_epsilon_min}) must not exceed learning.q_epsilon "
+                             f"({self.q_epsilon}): the schedule starts at q_epsilon and decays towards q_epsilon_min")
         if self.strength_floor > self.initial_strength:
             raise ValueError(f"learning.floor ({self.floor}) must not exceed learning.initial_strength "
                              f"({self.initial_strength}): no strength may start below the floor")

@@ -2,13 +2,15 @@
 
 The agent persists across iterations: the world is rebuilt from the JEM every iteration, but the
 strengths it learned stay. Selection is the roulette of section 2.1 — among the rules that match
-the HOSV's local state, one is drawn with probability proportional to its strength.
+the HOSV's local state, one is drawn with probability proportional to its strength. :class:`QAgent`,
+the Q-learning baseline, reads the strengths as Q values and chooses epsilon-greedily instead.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from truss_des.sim.qlearning import epsilon_greedy
 from truss_des.sim.rules import RuleSet
 
 _BUFFER = 4096
@@ -72,3 +74,30 @@ class Agent:
             if threshold < running:
                 return rule
         return candidates[-1]  # guards against rounding at the top end
+
+
+class QAgent(Agent):
+    """An HOSV that learns by independent tabular Q-learning (``learning.learner = "q-learning"``).
+
+    The same memory as :class:`Agent` — its own rule set, the state -> matching-rules table, its own
+    generator — with the strengths read as Q values, one per rule (:mod:`truss_des.sim.qlearning`), and
+    roulette replaced by epsilon-greedy selection. ``epsilon`` is set by the learning run before every
+    iteration (the schedule of :func:`~truss_des.sim.qlearning.epsilon_at`). A single matching rule fires
+    whatever its value (Q values may be negative), so both forms of the HOSV's process take their shortcut
+    for it exactly as :meth:`choose` would.
+    """
+
+    __slots__ = ("epsilon",)
+
+    def __init__(self, hosv_id: int, rule_set: RuleSet, initial_value: float, rng: np.random.Generator,
+                 epsilon: float) -> None:
+        super().__init__(hosv_id, rule_set, initial_value, rng)
+        # every rule starts at the initial Q value: a rule file's strengths are roulette priors, not Q values
+        self.strengths = [initial_value] * len(rule_set.rules)
+        self.initial = list(self.strengths)
+        self.single_fires_at_zero = True
+        self.epsilon = epsilon
+
+    def choose(self, state: int) -> int | None:
+        """Epsilon-greedy selection among the rules matching ``state``; ``None`` when nothing applies."""
+        return epsilon_greedy(self.strengths, self.table[state], self.epsilon, self._uniform)

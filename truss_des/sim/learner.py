@@ -26,7 +26,7 @@ import simpy
 from truss_des.config import Config, ConfigError
 from truss_des.sim import deadlock as deadlocks
 from truss_des.sim import events, reference
-from truss_des.sim.agent import Agent
+from truss_des.sim.agent import Agent, QAgent
 from truss_des.sim.hosv import FIRING_FIELDS, Hosv
 from truss_des.sim.learning import (
     apply_updates,
@@ -35,6 +35,7 @@ from truss_des.sim.learning import (
     first_sighting,
     stock_empty_deltas,
 )
+from truss_des.sim.qlearning import epsilon_at, replay
 from truss_des.sim.records import FIRED_FIELDS, IterationRecord, Outcome, RuleRecord, RunSummary
 from truss_des.sim.rules import FIELD_RANGES, RuleSet, load_rule_set
 from truss_des.sim.truss import Truss
@@ -53,17 +54,27 @@ def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> 
     overrides.update(rule_sets or {})
     learning = config.learning
     sets = [overrides.get(i, default) for i in range(config.hosv)]
-    for i, rule_set in enumerate(sets):  # a strength given in a rule file below learning.floor
+    for i, rule_set in enumerate(sets if learning.learner != "q-learning" else ()):  # a strength below the floor
         low = min(rule_set.initial_strengths(learning.initial_strength))
         if low < learning.strength_floor:
             raise ConfigError(f"rule set {rule_set.name} of HOSV {i} starts a rule at strength {low}, below "
                               f"learning.floor = {learning.strength_floor}: no strength may start below the floor")
     streams = np.random.SeedSequence(config.seed).spawn(config.hosv)
+    if learning.learner == "q-learning":
+        return [QAgent(i, sets[i], learning.q_initial, np.random.Generator(np.random.PCG64(streams[i])),
+                       q_epsilon(config, 1))
+                for i in range(config.hosv)]
     return [
         Agent(i, sets[i], learning.initial_strength, np.random.Generator(np.random.PCG64(streams[i])),
               learning.zero_strength)
         for i in range(config.hosv)
     ]
+
+
+def q_epsilon(config: Config, iteration: int) -> float:
+    """Q-learning's exploration rate in ``iteration`` (1-based), from the configured schedule."""
+    learning = config.learning
+    return epsilon_at(iteration, learning.q_epsilon, learning.q_epsilon_decay, learning.q_epsilon_min)
 
 
 @dataclass
@@ -201,6 +212,17 @@ def _sequence_deltas(config: Config, episode: Episode, hosv: Hosv, n: int, rewar
     return _deadlock_deltas(learning.method, n, learning.R, learning.G, learning.half)
 
 
+def _q_final_reward(config: Config, episode: Episode) -> float | None:
+    """Q-learning's reward for each HOSV's last firing: +R at completion, -R at a deadlock; at the step cap
+    -R if ``learning.step_cap_reinforcement = "deadlock"``, else None (truncated: the last firing is not updated)."""
+    learning = config.learning
+    if episode.outcome is Outcome.COMPLETE:
+        return learning.R
+    if episode.outcome is Outcome.DEADLOCK or learning.step_cap_reinforcement == "deadlock":
+        return -learning.R
+    return None
+
+
 @lru_cache(maxsize=4096)
 def _deadlock_deltas(method: str, n: int, R: float, G: float, half: str) -> tuple[float, ...]:
     """Eqs. 2-6 depend on the sequence length alone within a run: each length is computed once."""
@@ -217,17 +239,24 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
     """
     columns: tuple[list, ...] = tuple([] for _ in FIRED_FIELDS)
     clip, floor = config.learning.clip, config.learning.strength_floor
+    q_learning = config.learning.learner == "q-learning"
     for hosv in episode.hosvs:
         trace = hosv.trace
         if not trace:
             continue
         n = hosv.fired_count
-        hosv_deltas = _deltas(config, episode, hosv)
         hosv_times, states, hosv_rules, hosv_actions, hosv_performed, hosv_positions = (
             trace[k::FIRING_FIELDS] for k in range(FIRING_FIELDS))
-        hosv_before, hosv_after = zip(*apply_updates(hosv.agent.strengths, hosv_rules, hosv_deltas, clip, floor))
-        if None in hosv_rules:  # a firing without a rule received nothing
-            hosv_deltas = [0.0 if rule is None else delta for rule, delta in zip(hosv_rules, hosv_deltas)]
+        if q_learning:  # the Q values, one per rule, take the place of strengths (docs/model.md, open choice 13)
+            learning = config.learning
+            hosv_before, hosv_deltas, hosv_after = replay(
+                hosv.agent.strengths, hosv_rules, states, hosv.agent.table, _q_final_reward(config, episode),
+                learning.q_alpha, learning.q_gamma, learning.q_step_reward)
+        else:
+            hosv_deltas = _deltas(config, episode, hosv)
+            hosv_before, hosv_after = zip(*apply_updates(hosv.agent.strengths, hosv_rules, hosv_deltas, clip, floor))
+            if None in hosv_rules:  # a firing without a rule received nothing
+                hosv_deltas = [0.0 if rule is None else delta for rule, delta in zip(hosv_rules, hosv_deltas)]
         state_fields = zip(*map(_STATES.__getitem__, states))  # previous action, location, remain, connected
         parts = ([hosv.id] * n, range(1, n + 1), hosv_times, *state_fields, hosv_rules, hosv_actions,
                  hosv_performed, hosv_positions, hosv_before, hosv_deltas, hosv_after)  # FiredRule's order
@@ -310,6 +339,10 @@ class LearningRun:
         """Run and reinforce one iteration; note the run as frozen when it can only repeat it (:meth:`_may_freeze`)."""
         self.iterations += 1
         agents = self.agents
+        if self.config.learning.learner == "q-learning":
+            epsilon = q_epsilon(self.config, self.iterations)
+            for agent in agents:
+                agent.epsilon = epsilon
         draws = [agent.draws for agent in agents]
         episode = simulate(self.config, self.truss, agents, self.count_events, self.form)
         # strengths change only in reinforce(): snapshot them only when the iteration may be a frozen one
