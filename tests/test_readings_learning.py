@@ -311,7 +311,7 @@ def test_run_command_shows_where_a_run_froze(tmp_path):
 @pytest.mark.parametrize(("learning", "field"), [
     ({"positive_on": "stock"}, "learning.positive_on"),
     ({"zero_strength": "plural"}, "learning.zero_strength"),
-    ({"learner": "q-learning"}, "learning.learner"),
+    ({"learner": "sarsa"}, "learning.learner"),
     ({"floor": -0.1}, "learning.floor"),
     ({"clip": False}, "learning.clip = false needs learning.floor"),
     ({"floor": 1.0}, "learning.floor"),

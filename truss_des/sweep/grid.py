@@ -57,7 +57,7 @@ from truss_des.sweep.seeds import check_replicates, check_root_seed, replicate_s
 from truss_des.trace import DEFAULT_TRACE, check_trace
 
 SWEEP_KEYS = ("name", "seeds", "root_seed", "grid", "trace")
-PRESETS = ("paper", "smoke", "reproduction", "reproduction-smoke", "reproduction-mechanism")
+PRESETS = ("paper", "smoke", "reproduction", "reproduction-smoke", "reproduction-mechanism", "baselines")
 MAX_RUNS = 1_000_000
 
 
