@@ -24,9 +24,12 @@ EPILOG = (
     "   (convergence re-decided from the stored iterations)\n\n"
     "  truss-des report --db repro.db --out results/reproduction --study reproduction"
     "   (the factorial study of issue 12: claims per configuration of readings, effects, heat map)\n\n"
+    "  truss-des report --db baselines.db --out results/baselines --study baselines"
+    "   (methods (a)-(e) beside untrained play, Q-learning and the stored optimum: --preset baselines)\n\n"
     "Writes fig9.png/.svg, learning_curves.png/.svg, summary.csv/.md, claims.md/.csv and sweep.json; with "
     "--study reproduction README.md, configurations.csv, claims.csv, effects.csv, claims_map.png/.svg, configs/ "
-    "and run.sh (docs/reproduction.md). The same database always gives the same bytes."
+    "and run.sh (docs/reproduction.md); with --study baselines fig9, learning_curves, summary.csv/.md, "
+    "comparison.csv and README.md (docs/sweep.md, the baselines preset). The same database always gives the same bytes."
 )
 
 
@@ -46,13 +49,16 @@ def report(
     window: Annotated[Optional[int], typer.Option(help="Re-decide convergence post hoc: consecutive completed iterations. [default: as stored]")] = None,
     tolerance: Annotated[Optional[float], typer.Option(help="Re-decide convergence post hoc: relative spread of steps allowed. [default: as stored]")] = None,
     curve_window: Annotated[int, typer.Option(help="Moving-average window of the learning curves, in iterations.")] = 25,
-    study: Annotated[Optional[str], typer.Option(help="Write a study instead of Fig. 9: 'reproduction' (the factorial over readings; --window/--tolerance then set its tolerant criterion, default 10 and 0.2).")] = None,
+    study: Annotated[Optional[str], typer.Option(help="Write a study instead of Fig. 9: 'reproduction' (the factorial over readings; --window/--tolerance then set its tolerant criterion, default 10 and 0.2) or 'baselines' (Fig. 9 with untrained play, Q-learning and the optimum beside (a)-(e)).")] = None,
 ) -> None:
     """Write the paper's Fig. 9, learning curves, per-method summary and the claims verdicts for a stored sweep."""
     from truss_des.report import ReportError, write_report
 
     if curve_window < 1:
         raise fail(f"--curve-window must be at least 1 (got {curve_window})", EXIT_USAGE)
+    if study == "baselines":
+        _baselines(db, out, sweep, where, window, tolerance, curve_window)
+        return
     if study is not None:
         _study(db, out, study, sweep, where, window, tolerance)
         return
@@ -69,6 +75,24 @@ def report(
 
 
 report.__doc__ += "\n\n" + EPILOG
+
+
+def _baselines(db: str, out: Path, sweep: int | None, where: list[str] | None, window: int | None,
+               tolerance: float | None, curve_window: int) -> None:
+    from truss_des.report import ReportError
+    from truss_des.report.baselines import write_baselines
+
+    if where or window is not None or tolerance is not None:
+        raise fail("--where, --window and --tolerance do not apply to --study baselines: it reads every run of its "
+                   "sweep with the stored convergence criterion", EXIT_USAGE)
+    with user_errors():
+        try:
+            result = write_baselines(parse_db(db), out, sweep_id=sweep, curve_window=curve_window)
+        except ReportError as exc:
+            raise fail(str(exc), EXIT_USAGE) from None
+    console.print(f"{len(result.data.runs)} runs → {out}: " + ", ".join(p.name for p in result.files), highlight=False)
+    for line in result.verdict:
+        console.print(f"  {line}", highlight=False)
 
 
 def _study(db: str, out: Path, study: str, sweep: int | None, where: list[str] | None, window: int | None,

@@ -784,7 +784,7 @@ def write_study(url: Target, out: str | Path, *, study: str = "reproduction", sw
     from truss_des.report.report import prepare_output
 
     if study not in STUDIES:
-        raise ReportError(f"--study: unknown study {study!r}; available: {', '.join(STUDIES)}")
+        raise ReportError(f"--study: unknown study {study!r}; available: {', '.join(STUDIES)}, baselines")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ReportError(f"--out {out} is a file, not a directory")
