@@ -12,7 +12,9 @@ HOSVs and 5 seeds. This module turns its stored runs into ``results/baselines/``
   :func:`truss_des.report.summary.summarize`, the mean steps of completed iterations, and the optimum with each
   method's steps as a ratio to it;
 * ``comparison.csv`` — every method (a)-(e) against each baseline at each team size: who wins, and on what;
-* ``README.md`` — provenance, the commands, the verdict in words computed from those numbers.
+* ``README.md`` — provenance, the commands, the verdict in words computed from those numbers;
+* ``configs/NAME.toml`` — the stored sweep as a sweep file (``truss-des sweep --config`` on it plans exactly
+  the stored runs).
 
 The study is chosen by ``--study baselines``; the sweep is ``--sweep ID``, or the only sweep whose name starts
 with ``baselines``, or the only sweep. A run's *method* here is its learner's: the letter of its deadlock
@@ -43,7 +45,7 @@ from truss_des.db import loaders
 from truss_des.db.database import Database, Target, reading
 from truss_des.report import figures
 from truss_des.report.summary import ReportError, as_dict, flatten, summarize
-from truss_des.report.study import _spec_keys, provenance_lines
+from truss_des.report.study import _spec_keys, provenance_lines, spec_toml
 from truss_des.vocabulary import Outcome
 
 STUDY = "baselines"
@@ -412,10 +414,11 @@ def readme_text(data: BaselinesData, summary: pd.DataFrame, comparison: pd.DataF
              + (f"; not finished, left out: {', '.join(f'{n} {s}' for s, n in sorted(data.skipped.items()))}"
                 if data.skipped else "") + ".", "",
              "## How it was made", "", "```sh",
-             "truss-des sweep --preset baselines --db baselines.db --workers 2",
+             f"truss-des sweep --config results/{out_name}/configs/{data.sweep_name}.toml --db baselines.db --workers 2",
              f"truss-des report --db baselines.db --out results/{out_name} --study baselines",
              "```", "",
-             "The database is not committed; the sweep resumes after an interruption (stored runs are reused).", "",
+             "The database is not committed; the sweep resumes after an interruption (stored runs are reused). "
+             + _preset_text(data), "",
              "## Verdict", "", *verdict_lines(summary, comparison), "", *optimum_lines(data, summary), "",
              "## Fig. 9 with the baselines", "", "![Fig. 9](fig9.png)", "",
              "Bars: mean over the converged runs (5 consecutive completed iterations with identical steps within "
@@ -425,6 +428,23 @@ def readme_text(data: BaselinesData, summary: pd.DataFrame, comparison: pd.DataF
              "Learning curves: [learning_curves.png](learning_curves.png). Every number: `summary.csv`, "
              "`comparison.csv`.", ""]
     return "\n".join(lines)
+
+
+def _preset_text(data: BaselinesData) -> str:
+    """How the stored sweep relates to the shipped preset ``baselines``."""
+    from truss_des.sweep.grid import build_spec, load_preset
+
+    preset = build_spec(load_preset(STUDY)).to_dict()
+    mine = {"grid": data.spec.get("grid", {}), "cases": data.spec.get("cases", []), "seeds": data.spec.get("seeds")}
+    theirs = {"grid": preset.get("grid", {}), "cases": preset.get("cases", []), "seeds": preset.get("seeds")}
+    if mine == theirs:
+        return f"The sweep file is the preset: `truss-des sweep --preset {STUDY}` plans the same runs."
+    differs = [f"`{k} = {json.dumps(v)}`" for k, v in mine["grid"].items() if theirs["grid"].get(k) != v]
+    differs += [f"`seeds = {mine['seeds']}`"] if mine["seeds"] != theirs["seeds"] else []
+    differs += ["other cases"] if mine["cases"] != theirs["cases"] else []
+    return (f"The sweep is the shipped preset `{STUDY}` ({STUDY}.toml: "
+            f"`hosv = {json.dumps(theirs['grid'].get('hosv'))}`, `seeds = {theirs['seeds']}`) with "
+            + ", ".join(differs or ["other settings"]) + "; the preset's other runs are not in these results.")
 
 
 def _world_text(base: Mapping[str, Any]) -> str:
@@ -453,6 +473,16 @@ def _title(data: BaselinesData) -> str:
     return (f"Fig. 9 with baselines: sweep {data.sweep_name!r}, {len(data.runs)} runs\n"
             f"converged = {data.base.get('convergence.window')} consecutive completed iterations with identical "
             f"steps, budget {data.base.get('convergence.max_iterations')} iterations")
+
+
+def _trace_level(runs: pd.DataFrame) -> str:
+    """The level the runs were stored at, when they share one (else "full", the default)."""
+    from truss_des.trace import stored_level
+
+    if "trace_level" not in runs:
+        return "full"
+    levels = {stored_level(None if pd.isna(v) else v) for v in runs["trace_level"]}
+    return levels.pop() if len(levels) == 1 else "full"
 
 
 def _write_text(path: Path, text: str) -> Path:
@@ -486,6 +516,10 @@ def write_baselines(url: Target, out: str | Path, *, sweep_id: int | None = None
         comparison.to_csv(out / "comparison.csv", index=False, float_format="%.6g", lineterminator="\n")
         files.append(out / "comparison.csv")
         files.append(_write_text(out / "README.md", readme_text(data, summary, comparison, out.name)))
+        (out / "configs").mkdir(exist_ok=True)
+        sweep_file = spec_toml(str(data.sweep_name), data.spec, int(data.sweep_id), _trace_level(data.runs))
+        files.append(_write_text(out / "configs" / f"{data.sweep_name}.toml",
+                                 sweep_file.replace("--study reproduction", "--study baselines")))
     except OSError as exc:
         raise ReportError(f"cannot write the report into {out}: {exc.strerror or exc}") from None
     return BaselinesReport(data, summary, comparison, files)
