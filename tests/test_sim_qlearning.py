@@ -254,3 +254,40 @@ def test_the_cli_refuses_a_bad_q_field_with_exit_2_and_writes_nothing(tmp_path):
     assert result.exit_code == 2
     assert "learning.q_gamma" in result.output and "Traceback" not in result.output
     assert not db.exists()
+
+
+# --- the audit --------------------------------------------------------------------------------------------
+
+
+def test_epsilon_greedy_probabilities_match_the_choice():
+    from truss_des.sim.qlearning import epsilon_greedy_probabilities
+
+    assert epsilon_greedy_probabilities([0.2, 0.7], 0.1) == [0.05, 0.05 + 0.9]
+    assert epsilon_greedy_probabilities([0.3, 0.3], 0.5) == [0.5, 0.5]
+    assert epsilon_greedy_probabilities([0.3, 0.3, 0.1], 0.0) == [0.5, 0.5, 0.0]
+    assert epsilon_greedy_probabilities([-2.0], 0.5) == [1.0]
+    assert epsilon_greedy_probabilities([], 0.5) == []
+
+
+def test_the_audit_of_a_q_learning_deadlock_gives_epsilon_greedy_probabilities(tmp_path):
+    """A stored Q-learning run audited: each real choice's probabilities are epsilon-greedy over the Q values,
+    with the epsilon of the audited iteration before the update and of the next one after it."""
+    from truss_des.audit import audit_iteration, list_deadlocks
+    from truss_des.sim.qlearning import epsilon_greedy_probabilities
+
+    db = tmp_path / "qa.db"
+    data = {"hosv": 5, "seed": 3, "learning": {**Q, "q_epsilon": 0.5, "q_epsilon_decay": 0.5},
+            "convergence": {"max_iterations": 8}}
+    with open_store(db) as store:
+        run_id = execute(build_config(data), store).run_id
+    deadlocks = list_deadlocks(db, run_id)
+    number = deadlocks.deadlocks[-1].iteration
+    audit = audit_iteration(db, run_id, number)
+    assert audit.run.learner == "q-learning"
+    real = [c for c in audit.choices if c.is_choice]
+    assert real
+    for choice in real:
+        before = [c.strength_before for c in choice.candidates]
+        after = [c.strength_after for c in choice.candidates]
+        assert [c.p_before for c in choice.candidates] == epsilon_greedy_probabilities(before, 0.5 * 0.5 ** (number - 1))
+        assert [c.p_after for c in choice.candidates] == epsilon_greedy_probabilities(after, 0.5 * 0.5 ** number)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import time
 from collections import defaultdict
 from collections.abc import Sequence
+from functools import partial
 from typing import Any
 
 from truss_des.audit import load
@@ -49,6 +50,7 @@ from truss_des.audit.model import (
 from truss_des.sim import deadlock
 from truss_des.db.database import Database, Target
 from truss_des.sim.deadlock import classify, subclassify
+from truss_des.sim.qlearning import epsilon_at, epsilon_greedy_probabilities
 from truss_des.sim.records import SUBKIND_TEXT, DeadlockSubkind, HosvWait
 from truss_des.sim.rules import condition_matches, parse_condition
 from truss_des.trace import NOT_STORED, keeps_deadlocks, keeps_fired_rules, rerun_command, stored_level
@@ -155,7 +157,8 @@ def build_audit(run: Any, row: Any, head: Any, waits: Sequence[Any], fired: Sequ
     """The audit of one deadlocked iteration from its rows (pure: no database access)."""
     graph = wait_graph(waits, head.time)
     notes = []
-    firings, choices = strength_effects(fired, rules, earlier, run.zero_strength)
+    firings, choices = strength_effects(fired, rules, earlier, run.zero_strength,
+                                        policies=selection_policies(run, row.number))
     if not rules:
         notes.append(f"run {run.id} has no stored rule table (status {run.status}); "
                      "choice probabilities cannot be computed")
@@ -345,6 +348,23 @@ def roulette(strengths: Sequence[float], zero_strength: str = "uniform") -> list
     return [0.0] * len(strengths)
 
 
+def selection_policies(run: Any, iteration: int) -> tuple[Any, Any]:
+    """How the HOSVs chose in ``iteration`` and how they choose in the next: candidates' values -> probabilities.
+
+    Roulette (with the run's zero-strength handling) for profit sharing and untrained play; epsilon-greedy with
+    each iteration's epsilon for Q-learning, whose strengths are Q values (docs/model.md, open choice 13)."""
+    if getattr(run, "learner", "profit-sharing") != "q-learning" or run.q_schedule is None:
+        policy = partial(roulette, zero_strength=run.zero_strength)
+        return policy, policy
+    start, decay, minimum = run.q_schedule
+    return (partial(_greedy, epsilon=epsilon_at(iteration, start, decay, minimum)),
+            partial(_greedy, epsilon=epsilon_at(iteration + 1, start, decay, minimum)))
+
+
+def _greedy(values: Sequence[float], epsilon: float) -> list[float]:
+    return epsilon_greedy_probabilities(values, epsilon)
+
+
 def _rule_table(rules: Sequence[Any]) -> dict[int, list[tuple[Any, tuple]]]:
     table: dict[int, list[tuple[Any, tuple]]] = defaultdict(list)
     for r in rules:
@@ -371,8 +391,14 @@ def _unfired_candidates(fired: Sequence[Any], rules: Sequence[Any]) -> set[tuple
 
 
 def strength_effects(fired: Sequence[Any], rules: Sequence[Any], earlier: dict[tuple[int, int], float],
-                     zero_strength: str) -> tuple[tuple[Firing, ...], tuple[Choice, ...]]:
-    """Each firing with its before/after probability, and every visited state's candidates."""
+                     zero_strength: str, policies: tuple[Any, Any] | None = None
+                     ) -> tuple[tuple[Firing, ...], tuple[Choice, ...]]:
+    """Each firing with its before/after probability, and every visited state's candidates.
+
+    ``policies``: (this iteration's, the next one's) values -> probabilities; roulette by default."""
+    if policies is None:
+        policies = (partial(roulette, zero_strength=zero_strength),) * 2
+    policy_before, policy_after = policies
     table = _rule_table(rules)
     start: dict[tuple[int, int], float] = {}
     finish: dict[tuple[int, int], float] = {}
@@ -391,7 +417,7 @@ def strength_effects(fired: Sequence[Any], rules: Sequence[Any], earlier: dict[t
             continue
         before = [start.get((hosv, r.rule_id), earlier.get((hosv, r.rule_id), r.initial_strength)) for r in matching]
         after = [finish.get((hosv, r.rule_id), b) for r, b in zip(matching, before)]
-        p_before, p_after = roulette(before, zero_strength), roulette(after, zero_strength)
+        p_before, p_after = policy_before(before), policy_after(after)
         choices[(hosv, text)] = Choice(hosv, text, tuple(
             Candidate(rule_id=r.rule_id, condition=r.condition, action=r.action, strength_before=b,
                       strength_after=a, p_before=pb, p_after=pa, fired=times.get((hosv, text, r.rule_id), 0))

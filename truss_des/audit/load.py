@@ -19,6 +19,7 @@ from typing import Any
 from sqlalchemy import Connection, and_, func, inspect, select, tuple_
 
 from truss_des.audit.model import AuditError, RunInfo
+from truss_des.config import LearningConfig
 from truss_des.db.database import reading  # noqa: F401 - the audit reads through load.reading
 from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
 
@@ -39,9 +40,17 @@ def run_info(conn: Connection, run_id: int) -> RunInfo:
         raise AuditError(f"no run {run_id} in this database; it holds {there}")
     stored = conn.scalar(select(func.count()).select_from(ITERATIONS).where(ITERATIONS.c.run_id == run_id))
     config = row.config or {}
-    zero = (config.get("learning") or {}).get("zero_strength", "uniform") if isinstance(config, dict) else "uniform"
+    learning = (config.get("learning") or {}) if isinstance(config, dict) else {}
+    zero = learning.get("zero_strength", "uniform")
+    learner = learning.get("learner", "profit-sharing")
+    schedule = None
+    if learner == "q-learning":
+        defaults = LearningConfig.model_fields
+        schedule = tuple(float(learning.get(name, defaults[name].default))
+                         for name in ("q_epsilon", "q_epsilon_decay", "q_epsilon_min"))
     return RunInfo(id=row.id, status=row.status, method=row.method, hosv=row.hosv, seed=row.seed, firing=row.firing,
-                   deadlock_period=row.deadlock_period, iterations=stored, zero_strength=zero)
+                   deadlock_period=row.deadlock_period, iterations=stored, zero_strength=zero, learner=learner,
+                   q_schedule=schedule)
 
 
 def stored_run(conn: Connection, run_id: int) -> tuple[str | None, dict]:

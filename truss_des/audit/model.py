@@ -53,6 +53,8 @@ class RunInfo:
     deadlock_period: int
     iterations: int | None  # stored iterations
     zero_strength: str  # what roulette does when every matching rule has strength 0
+    learner: str = "profit-sharing"  # learning.learner: "q-learning" chooses epsilon-greedily, not by roulette
+    q_schedule: tuple[float, float, float] | None = None  # q-learning: q_epsilon, q_epsilon_decay, q_epsilon_min
 
 
 @dataclass(frozen=True)

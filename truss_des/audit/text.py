@@ -143,7 +143,8 @@ def _choices(audit: Audit) -> Table | None:
     real = [c for c in audit.choices if c.is_choice]
     if not real:
         return None
-    table = Table(title="choices: what this iteration's update does to the next iteration's roulette",
+    chooser = "epsilon-greedy choice (Q values)" if audit.run.learner == "q-learning" else "roulette"
+    table = Table(title=f"choices: what this iteration's update does to the next iteration's {chooser}",
                   title_justify="left", title_style="bold")
     for name in ("HOSV", "state", "rule", "condition → action", "fired", "strength", "P before → after"):
         table.add_column(name, justify="right" if name in ("HOSV", "rule", "fired") else "left")

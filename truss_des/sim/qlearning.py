@@ -106,3 +106,17 @@ def epsilon_greedy(q: Sequence[float], candidates: Sequence[int], epsilon: float
     if len(ties) == 1:
         return ties[0]
     return ties[int(uniform() * len(ties))]
+
+
+def epsilon_greedy_probabilities(q: Sequence[float], epsilon: float) -> list[float]:
+    """The probability :func:`epsilon_greedy` picks each of the rules whose values are ``q`` (the audit's
+    "what the update does to the next choice"): ``epsilon / m`` each, plus ``(1 - epsilon) / t`` for each of
+    the ``t`` rules of highest value; a single rule always."""
+    m = len(q)
+    if m == 0:
+        return []
+    if m == 1:
+        return [1.0]
+    best = max(q)
+    ties = sum(1 for value in q if value == best)
+    return [epsilon / m + ((1.0 - epsilon) / ties if value == best else 0.0) for value in q]
