@@ -51,7 +51,8 @@ def test_json_output_has_the_documented_shape(db):
     assert set(data) == {"schema", "run", "iteration", "verdict", "wait_for", "timeline", "fired_rules", "choices",
                          "notes"}
     assert set(data["run"]) == {"id", "status", "method", "hosv", "seed", "firing", "deadlock_period", "iterations",
-                                "zero_strength"}
+                                "zero_strength", "learner", "q_schedule"}
+    assert (data["run"]["learner"], data["run"]["q_schedule"]) == ("profit-sharing", None)
     assert set(data["iteration"]) == {"number", "outcome", "steps", "fired_count", "beams_placed",
                                       "vertices_connected"}
     assert set(data["verdict"]) == {"kind", "title", "reason", "recorded_reason", "time", "detected_by", "consistent",
