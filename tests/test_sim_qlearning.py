@@ -291,3 +291,30 @@ def test_the_audit_of_a_q_learning_deadlock_gives_epsilon_greedy_probabilities(t
         after = [c.strength_after for c in choice.candidates]
         assert [c.p_before for c in choice.candidates] == epsilon_greedy_probabilities(before, 0.5 * 0.5 ** (number - 1))
         assert [c.p_after for c in choice.candidates] == epsilon_greedy_probabilities(after, 0.5 * 0.5 ** number)
+
+
+def test_the_agents_written_out_choice_is_the_pure_function_draw_for_draw(rule_set):
+    """QAgent.choose (written out for speed) against epsilon_greedy on many random tables, states and epsilons:
+    the same rule and the same number of draws."""
+    import random
+
+    from truss_des.sim.rules import complete_rule_set
+
+    chooser = random.Random(5)
+    rules = rule_set("three", [("# 0 1 #", 1), ("# 0 1 #", 2), ("# 0 1 #", 3), ("# 0 0 #", 0), ("# 0 0 #", 2),
+                               ("# 1 # #", 0)])
+    for rule_set_ in (rules, complete_rule_set()):
+        config = build_config({"hosv": 1, "learning": Q})
+        agent = make_agents(config, {0: rule_set_})[0]
+        for _ in range(400):
+            agent.strengths[:] = [chooser.choice([0.0, 0.25, -0.5, chooser.random()]) for _ in agent.strengths]
+            agent.epsilon = chooser.choice([0.0, 0.3, 1.0])
+            state = chooser.randrange(64)
+            stream = [chooser.random() for _ in range(3)]
+            agent._draws, agent._next = list(stream), 0
+            got, used = agent.choose(state), agent._next
+            source = iter(stream)
+            calls = []
+            expected = epsilon_greedy(agent.strengths, agent.table[state], agent.epsilon,
+                                      lambda: calls.append(1) or next(source))
+            assert (got, used) == (expected, len(calls))

@@ -99,5 +99,22 @@ class QAgent(Agent):
         self.epsilon = epsilon
 
     def choose(self, state: int) -> int | None:
-        """Epsilon-greedy selection among the rules matching ``state``; ``None`` when nothing applies."""
-        return epsilon_greedy(self.strengths, self.table[state], self.epsilon, self._uniform)
+        """Epsilon-greedy selection among the rules matching ``state``; ``None`` when nothing applies.
+
+        :func:`~truss_des.sim.qlearning.epsilon_greedy` written out (it runs once per real choice), with the
+        two-rule choice of the paper's rule set as its own case; the same draws and the same result
+        (``tests/test_sim_qlearning.py`` compares them)."""
+        candidates = self.table[state]
+        n = len(candidates)
+        if n < 2:
+            return candidates[0] if n else None
+        epsilon = self.epsilon
+        if epsilon > 0.0 and self._uniform() < epsilon:
+            return candidates[int(self._uniform() * n)]
+        q = self.strengths
+        if n == 2:
+            first, second = candidates
+            if q[first] != q[second]:
+                return first if q[first] > q[second] else second
+            return candidates[int(self._uniform() * 2)]
+        return epsilon_greedy(q, candidates, 0.0, self._uniform)  # the greedy part, with its tie-break
