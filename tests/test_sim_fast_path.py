@@ -46,6 +46,11 @@ CASES = {
         "learning": {"method": "c", "sequence": "choices", "deadlock_scope": "waiting"}},
     "decision points, bays of one, method b": {"hosv": 6, "seed": 10, "space": {"bay_capacity": 1},
                                                "rules": {"firing": "decision_point"}, "learning": {"method": "b"}},
+    "Q-learning, narrow bays": {"hosv": 8, "seed": 11, "space": {"bay_capacity": 2},
+                                "learning": {"learner": "q-learning", "q_epsilon": 0.3}},
+    "Q-learning, complete rule set, decision points": {
+        "hosv": 6, "seed": 12, "space": {"bay_capacity": 2}, "rules": {"rule_set": "complete", "firing": "decision_point"},
+        "learning": {"learner": "q-learning", "q_epsilon_decay": 1.0}},
 }
 
 
@@ -78,7 +83,9 @@ def test_fast_form_gives_the_reference_forms_runs(data, monkeypatch):
                                     "bay_capacity": st.integers(1, 4)}),
     "learning": st.fixed_dictionaries({"method": st.sampled_from(METHODS),
                                        "zero_strength": st.sampled_from(["uniform", "stay"]),
-                                       "initial_strength": st.floats(0.0, 1.0)}),
+                                       "initial_strength": st.floats(0.0, 1.0),
+                                       "learner": st.sampled_from(["profit-sharing", "q-learning"]),
+                                       "q_epsilon": st.floats(0.0, 1.0)}),
     "rules": st.fixed_dictionaries({"firing": st.sampled_from(["every_step", "decision_point"]),
                                     "rule_set": st.sampled_from(["paper", "complete"])}),
     "iteration": st.fixed_dictionaries({"deadlock_period": st.none() | st.integers(1, 25),
