@@ -2,7 +2,7 @@
 
 For any team size, truss, bay capacity, firing mode, method, rule set and learning options, a few
 iterations of :class:`~truss_des.sim.learner.LearningRun` must keep the model's invariants: strengths
-in [0, 1] when clipping is on (never below 0 when off), time that never goes back, beams placed at
+in [0, 1] when clipping is on (never below 0 when off; Q values of Q-learning within [-R, R]), time that never goes back, beams placed at
 most once at a time, fired rules that really match the state they fired in, numbered 1..n, and
 deadlocks only where a wait really reached the period. ``World.place``/``unplace`` are wrapped by a
 spy (the model is not changed).
@@ -45,7 +45,7 @@ def configurations(draw) -> dict:
             "floor": 0.0 if not clip else draw(st.none() | st.just(0.0)),
             "zero_strength": draw(st.sampled_from(["uniform", "stay", "stay_if_choice"])),
             "positive_on": draw(st.sampled_from(["complete", "stock_empty"])),
-            "learner": draw(st.sampled_from(["profit-sharing", "none"])),
+            "learner": draw(st.sampled_from(["profit-sharing", "none", "q-learning"])),
             "half": draw(st.sampled_from(["floor", "ceil"])),
             "deadlock_scope": draw(st.sampled_from(["all", "waiting"])),
             "sequence": draw(st.sampled_from(["all", "choices"])),
@@ -108,13 +108,18 @@ def test_strengths_stay_in_bounds_and_updates_add_up(form, data, iterations):
     lies in [0, 1]; without it, after = max(0, before + delta); and a rule's next firing starts where its last ended."""
     config, run, records, _ = iterate(data, iterations, form)
     clip = config.learning.clip
+    q_learning, R = config.learning.learner == "q-learning", config.learning.R
     for record in records:
         last: dict[tuple[int, int], float] = {}
         for fired in sorted(record.fired, key=lambda f: (f.hosv, f.order)):
             if fired.rule_id is None:
                 continue
             assert math.isfinite(fired.strength_after)
-            if clip:
+            if q_learning:  # Q values: no clipping; with Q0 = 0, no step reward, alpha <= 1: within [-R, R]
+                assert fired.strength_after == fired.strength_before + fired.delta
+                bound = R * (1 + 1e-12)
+                assert -bound <= fired.strength_before <= bound and -bound <= fired.strength_after <= bound
+            elif clip:
                 assert 0.0 <= fired.strength_before <= 1.0 and 0.0 <= fired.strength_after <= 1.0
                 assert fired.strength_after == min(1.0, max(0.0, fired.strength_before + fired.delta))
             else:  # no ceiling, but never below the floor (0 here): roulette weights stay >= 0
@@ -124,7 +129,7 @@ def test_strengths_stay_in_bounds_and_updates_add_up(form, data, iterations):
             if key in last:
                 assert fired.strength_before == last[key]
             last[key] = fired.strength_after
-    if clip:
+    if clip and not q_learning:
         assert all(0.0 <= s <= 1.0 for agent in run.agents for s in agent.strengths)
 
 
