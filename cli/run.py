@@ -39,6 +39,8 @@ EPILOG = (
     "  truss-des run --method e --hosv 7 --seed 3\n\n"
     "  truss-des run --config run.toml --set learning.G=0.25 --db results.db\n\n"
     "  truss-des run --method e --hosv 7 --trace outcomes   (no fired rules or deadlock snapshots stored)\n\n"
+    "  truss-des run --set learning.learner=q-learning --hosv 7 --seed 3   (the Q-learning baseline, "
+    "docs/model.md open choice 13)\n\n"
     "Every configuration field (set with --set FIELD=VALUE or in the --config TOML file):\n\n"
     + "\n\n".join("  " + line for line in field_reference())
 )
@@ -101,7 +103,8 @@ def _learn(cfg: Config, sink, quiet: bool, stops: Stopper) -> RunResult:
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[latest]}"), TimeElapsedColumn()]
     with Progress(*columns, console=console, disable=quiet, transient=True) as progress:
-        task = progress.add_task(f"method ({cfg.method}), {cfg.hosv} HOSVs, seed {cfg.seed}", total=budget, latest="")
+        learner = {"none": "untrained play", "q-learning": "Q-learning"}.get(cfg.learning.learner, f"method ({cfg.method})")
+        task = progress.add_task(f"{learner}, {cfg.hosv} HOSVs, seed {cfg.seed}", total=budget, latest="")
 
         def update(record, run) -> None:
             latest = f"#{record.number} {record.outcome.value} in {record.steps} steps"
