@@ -349,8 +349,13 @@ def verdict_lines(summary: pd.DataFrame, comparison: pd.DataFrame) -> list[str]:
             answer = f"**Mostly yes:** {named} beat {label} in {won} of {total} method × team-size cells, lose {lost}."
         else:
             answer = f"**Mostly no:** {named} beat {label} in {won} of {total} method × team-size cells, lose {lost}."
+        reasons = part[part["winner"] != "tie"].groupby(["winner", "decided_by"]).size()
+        basis = "; ".join(
+            f"{'won' if side == 'method' else 'lost'} on {reason}: {int(reasons[(side, reason)])}"
+            for side in ("method", "baseline") for reason in ("converged runs", "steps after learning", "completion rate")
+            if (side, reason) in reasons.index)
         lines.append(f"* Against {label}: {answer} Per method (won / lost of {len(sizes)} team sizes): "
-                     + ", ".join(f"({m}) {wins[m]}/{losses[m]}" for m in methods) + ".")
+                     + ", ".join(f"({m}) {wins[m]}/{losses[m]}" for m in methods) + f". Decided by — {basis or 'nothing'}.")
         mine = summary[summary["method"] == baseline]
         lines.append(f"  {label}: converged runs {int(mine['converged'].sum())} of {int(mine['runs'].sum())}; "
                      f"completion rate {_num(100 * mine['completed_iterations'].sum() / mine['iterations_total'].sum())} %"
