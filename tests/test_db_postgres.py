@@ -12,9 +12,11 @@ from truss_des.db.store import open_store
 from truss_des.runner import execute
 
 
-def test_the_same_run_stored_in_sqlite_and_postgresql_gives_identical_rows(tmp_path, pg_url):  # noqa: F811
-    """Every table, row by row (ids and clock times aside), is identical on both backends."""
-    config = small_config(seed=3)
+@pytest.mark.parametrize("learning", [{}, {"learner": "q-learning"}], ids=["profit-sharing", "q-learning"])
+def test_the_same_run_stored_in_sqlite_and_postgresql_gives_identical_rows(tmp_path, pg_url, learning):  # noqa: F811
+    """Every table, row by row (ids and clock times aside), is identical on both backends (Q-learning's negative
+    values and all)."""
+    config = small_config(seed=3, learning=learning)
     sqlite_db = tmp_path / "same.db"
     for target in (sqlite_db, pg_url):
         with open_store(target) as store:
