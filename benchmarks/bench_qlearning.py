@@ -9,7 +9,9 @@ machine's load falls on both. CPU time (``time.process_time``) is the figure of 
 machine it is steadier than wall time, which is printed beside it. Each run's time is split into the
 SimPy iteration (``simulate``) and the rest (``reinforce``: the Q-learning replay or profit sharing's
 deltas and updates, and building the records). Target: Q-learning at most 1.3x profit sharing per fired
-rule.
+rule. The SimPy events per fired rule are counted too: a team that completes more iterations moves more
+per fired rule, so part of a difference per fired rule is the trajectory's, not the learner's; the last
+column divides it out (cost per SimPy event, Q-learning / profit sharing).
 
     python benchmarks/bench_qlearning.py [--hosv 5,7,10] [--iterations 150] [--method e] [--seed 0] [--repeat 3]
 """
@@ -73,7 +75,7 @@ def main() -> None:
     print(f"{args.iterations} iterations per run, best of {args.repeat} (alternating), seed {args.seed}, "
           f"profit sharing = method ({args.method}); µs = CPU microseconds per fired rule")
     print(f"{'HOSVs':>5} {'learner':>15} {'fired':>9} {'µs/rule':>8} {'simulate':>9} {'reinforce':>10} "
-          f"{'wall µs':>8} {'events/rule':>11} {'ratio':>6}")
+          f"{'wall µs':>8} {'events/rule':>11} {'ratio':>6} {'per event':>9}")
     worst = 0.0
     for hosv in (int(h) for h in args.hosv.split(",")):
         best: dict[str, tuple[int, float, float, float]] = {}
@@ -85,11 +87,13 @@ def main() -> None:
         per_rule = {name: cpu / fired for name, (fired, cpu, _, _) in best.items()}
         ratio = per_rule["q-learning"] / per_rule["profit-sharing"]
         worst = max(worst, ratio)
+        events = {name: events_per_rule(configuration(hosv, args.iterations, args.method, args.seed, name))
+                  for name in best}
+        per_event = ratio * events["profit-sharing"] / events["q-learning"]
         for name, (fired, cpu, wall, inside) in best.items():
-            shown = f"{ratio:6.2f}" if name == "q-learning" else ""
-            events = events_per_rule(configuration(hosv, args.iterations, args.method, args.seed, name))
+            shown = f"{ratio:6.2f} {per_event:9.2f}" if name == "q-learning" else ""
             print(f"{hosv:>5} {name:>15} {fired:>9} {1e6 * cpu / fired:>8.2f} {1e6 * inside / fired:>9.2f} "
-                  f"{1e6 * (cpu - inside) / fired:>10.2f} {1e6 * wall / fired:>8.2f} {events:>11.2f} {shown:>6}")
+                  f"{1e6 * (cpu - inside) / fired:>10.2f} {1e6 * wall / fired:>8.2f} {events[name]:>11.2f} {shown}")
     verdict = "within" if worst <= TARGET_RATIO else "ABOVE"
     print(f"worst ratio Q-learning / profit sharing per fired rule: {worst:.2f} ({verdict} the target {TARGET_RATIO})")
 
