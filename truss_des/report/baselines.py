@@ -323,39 +323,43 @@ def summary_markdown(summary: pd.DataFrame) -> str:
 
 
 def verdict_lines(summary: pd.DataFrame, comparison: pd.DataFrame) -> list[str]:
-    """Do (a)-(e) beat untrained play and Q-learning? Counted per team size from :func:`comparison_frame`."""
+    """Do (a)-(e) beat untrained play and Q-learning? Counted per team size from :func:`comparison_frame`.
+
+    A method *beats* a baseline in a cell when it converges in more runs, or in as many (some) with fewer steps
+    after learning: it learns a solution more often or a better one. Where neither converges, the cell only
+    says which completes more of its iterations; those cells are counted apart, with the size of the gap."""
     sizes = sorted({int(h) for h in summary["hosv"]})
     methods = [m for m in METHODS if m in set(summary["method"])]
     named = _methods_text(methods)
     lines = [f"Each method {named} is compared with each baseline at each of the {len(sizes)} team sizes "
-             "(`comparison.csv`): the one with more converged runs wins; with as many (and some), the one with "
-             "fewer steps after learning; otherwise (none converged) the one whose iterations complete more often.",
-             ""]
+             "(`comparison.csv`): a method *beats* a baseline in a cell when it converges in more runs, or in as "
+             "many (and some) with fewer steps after learning; where neither converges the cell says only which "
+             "completes more of its iterations.", ""]
     for baseline in figures.BASELINES:
         part = comparison[comparison["baseline"] == baseline]
         if part.empty:
             continue
         label = figures.LABELS[baseline]
-        wins = {m: int((part[(part["method"] == m)]["winner"] == "method").sum()) for m in methods}
-        losses = {m: int((part[(part["method"] == m)]["winner"] == "baseline").sum()) for m in methods}
+        solved = part["decided_by"].isin(["converged runs", "steps after learning"])
+        better, worse = part[solved & (part["winner"] == "method")], part[solved & (part["winner"] == "baseline")]
+        rest = part[~solved]
         total = len(part)
-        won = sum(wins.values())
-        lost = sum(losses.values())
-        if won == total:
+        if len(better) == total:
             answer = f"**Yes: {named} beat {label}** in every one of the {total} method × team-size cells."
-        elif lost == total:
-            answer = f"**No: {label} beats {named}** in every one of the {total} method × team-size cells."
-        elif won > lost:
-            answer = f"**Mostly yes:** {named} beat {label} in {won} of {total} method × team-size cells, lose {lost}."
+        elif better.empty:
+            answer = f"**No: {named} beat {label} in none** of the {total} method × team-size cells."
         else:
-            answer = f"**Mostly no:** {named} beat {label} in {won} of {total} method × team-size cells, lose {lost}."
-        reasons = part[part["winner"] != "tie"].groupby(["winner", "decided_by"]).size()
-        basis = "; ".join(
-            f"{'won' if side == 'method' else 'lost'} on {reason}: {int(reasons[(side, reason)])}"
-            for side in ("method", "baseline") for reason in ("converged runs", "steps after learning", "completion rate")
-            if (side, reason) in reasons.index)
-        lines.append(f"* Against {label}: {answer} Per method (won / lost of {len(sizes)} team sizes): "
-                     + ", ".join(f"({m}) {wins[m]}/{losses[m]}" for m in methods) + f". Decided by — {basis or 'nothing'}.")
+            answer = f"**Only in {len(better)} of the {total} method × team-size cells** ({_cells(better)})."
+        text = f"* Against {label}: {answer}"
+        if not worse.empty:
+            text += f" {label} beats them in {len(worse)} ({_cells(worse)})."
+        if not rest.empty:
+            gap = 100 * (rest["method_completion"] - rest["baseline_completion"])
+            more, fewer = int((gap > 0).sum()), int((gap < 0).sum())
+            text += (f" In the other {len(rest)} cells neither converges; there {named} complete more of their "
+                     f"iterations in {more} and fewer in {fewer} (by {gap.min():+.1f} to {gap.max():+.1f} "
+                     "percentage points).")
+        lines.append(text)
         mine = summary[summary["method"] == baseline]
         lines.append(f"  {label}: converged runs {int(mine['converged'].sum())} of {int(mine['runs'].sum())}; "
                      f"completion rate {_num(100 * mine['completed_iterations'].sum() / mine['iterations_total'].sum())} %"
@@ -367,6 +371,12 @@ def verdict_lines(summary: pd.DataFrame, comparison: pd.DataFrame) -> list[str]:
                  f"{int(trained['runs'].sum())}; completion rate "
                  f"{_num(100 * trained['completed_iterations'].sum() / trained['iterations_total'].sum())} %.")
     return lines
+
+
+def _cells(part: pd.DataFrame) -> str:
+    """``(a) at 7, 10 HOSVs; (c) at 5 HOSVs``."""
+    return "; ".join(f"({m}) at {', '.join(str(int(h)) for h in sorted(group['hosv']))} HOSVs"
+                     for m, group in part.groupby("method", sort=True))
 
 
 def _methods_text(methods: list[str]) -> str:
