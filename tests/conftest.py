@@ -134,6 +134,23 @@ FAST: dict[str, frozenset[str] | None] = {
         "test_the_audit_verdict_names_the_failed_hosv_and_who_waits_for_it",
         "test_the_audit_json_carries_the_faults",
         "test_a_bad_fault_is_refused_with_exit_2_and_nothing_written",
+    "test_sim_qlearning.py": frozenset({  # the pure functions and validation; whole runs: whole suite only
+        "test_the_one_step_target_and_delta",
+        "test_two_iterations_of_the_toy_by_hand",
+        "test_a_deadlock_a_step_reward_and_the_max_over_the_next_state",
+        "test_a_truncated_iteration_leaves_its_last_firing_and_a_firing_without_a_rule_untouched",
+        "test_epsilon_greedy_explores_exploits_and_breaks_ties_with_the_hosvs_draws",
+        "test_the_epsilon_schedule",
+        "test_every_q_value_starts_at_q_initial_whatever_the_rule_file_says",
+        "test_epsilon_greedy_probabilities_match_the_choice",
+        "test_the_agents_written_out_choice_is_the_pure_function_draw_for_draw",
+        "test_bad_values_of_the_q_learning_fields_are_refused_with_what_is_allowed",
+        "test_the_q_fields_are_fingerprint_neutral_at_their_defaults",
+    }),
+    "test_report_baselines.py": frozenset({
+        "test_optimum_bounds_combine_the_rows_of_a_team_size",
+        "test_who_wins_converged_runs_then_steps_then_completion",
+        "test_the_baselines_preset_is_the_paper_world_with_two_baselines",
     }),
     "test_sim_fast_path.py": frozenset({  # the two forms compared run by run: whole suite only (3 s)
         "test_the_reference_form_does_not_run_the_fast_loop",

@@ -57,7 +57,7 @@ from truss_des.trace import DEFAULT_TRACE, check_trace
 
 SWEEP_KEYS = ("name", "seeds", "root_seed", "grid", "trace")
 PRESETS = ("paper", "smoke", "reproduction", "reproduction-smoke", "reproduction-mechanism", "failsafe",
-           "failsafe-smoke")
+           "failsafe-smoke", "baselines")
 MAX_RUNS = 1_000_000
 
 
