@@ -134,6 +134,7 @@ FAST: dict[str, frozenset[str] | None] = {
         "test_the_audit_verdict_names_the_failed_hosv_and_who_waits_for_it",
         "test_the_audit_json_carries_the_faults",
         "test_a_bad_fault_is_refused_with_exit_2_and_nothing_written",
+    }),
     "test_sim_qlearning.py": frozenset({  # the pure functions and validation; whole runs: whole suite only
         "test_the_one_step_target_and_delta",
         "test_two_iterations_of_the_toy_by_hand",

@@ -62,7 +62,8 @@ def test_the_run_summary_columns_are_the_tables():
     assert summary_columns(summary) == {
         "converged": True, "iterations": 10, "convergence_iteration": 9, "learned_steps": 30.0, "best_steps": 28,
         "completed_iterations": 8, "deadlocks": 3, "deadlocks_a": 1, "deadlocks_b": 0, "deadlocks_c": 2,
-        "deadlocks_other": 0, "step_caps": 0, "frozen_at": None}
+        "deadlocks_other": 0, "step_caps": 0, "frozen_at": None, "impossible_at": None,
+        "impossible_reason": None}
     assert store.summary_columns is summary_columns
 
 
