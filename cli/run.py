@@ -107,12 +107,13 @@ def run(
             from truss_des.db.store import open_store
 
             database = parse_db(db)
+            if not again:  # looked up before the store opens: a reading connection held open beside the
+                # background writer's lost iterations when several runs wrote one SQLite file at once
+                from truss_des.db.runs import find_complete
+
+                reused = find_complete(database, cfg.fingerprint(), level)
             # the trace is committed by a writer process of its own while the run goes on (truss_des.db.background)
             with open_store(database, background=True, trace=level) as sink:  # every check of --db first
-                if not again:
-                    from truss_des.db.runs import find_complete
-
-                    reused = find_complete(database, cfg.fingerprint(), level)
                 if reused is not None:
                     result = _stored(reused)
                     err_console.print(

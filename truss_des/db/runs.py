@@ -15,6 +15,7 @@ from sqlalchemy import func, select
 
 from truss_des.db.database import Target, reading
 from truss_des.db.models import Iteration, Run
+from truss_des.errors import StoreError
 from truss_des.sim.records import RunSummary
 from truss_des.trace import stored_level
 from truss_des.vocabulary import DEADLOCK_KIND_COLUMNS, DEADLOCK_KINDS, TRACE_LEVELS
@@ -73,13 +74,16 @@ def find_complete(target: Target, fingerprint: str, trace: str) -> dict[str, Any
     if path is not None and not path.exists():
         return None
     query = select(Run).where(Run.config_fingerprint == fingerprint, Run.status == "complete").order_by(Run.id.desc())
-    with reading(database) as connection:
-        for row in connection.execute(query).mappings():
-            if _covers(row["trace_level"], trace):
-                found = dict(row)
-                found["fired_rules"] = connection.scalar(
-                    select(func.coalesce(func.sum(Iteration.fired_count), 0)).where(Iteration.run_id == row["id"]))
-                return found
+    try:
+        with reading(database) as connection:
+            for row in connection.execute(query).mappings():
+                if _covers(row["trace_level"], trace):
+                    found = dict(row)
+                    found["fired_rules"] = connection.scalar(
+                        select(func.coalesce(func.sum(Iteration.fired_count), 0)).where(Iteration.run_id == row["id"]))
+                    return found
+    except StoreError:  # not readable as a truss-des database yet (another process is creating it): nothing
+        return None     # to reuse; the store opened next makes every check of --db and reports what is wrong
     return None
 
 
