@@ -232,6 +232,14 @@ def restore_wreck(hosv: FaultyHosv, wreck: Wreck) -> None:
 # --- the processes of faulty HOSVs (both forms) --------------------------------------------------
 
 
+def out_of_action(hosv: FaultyHosv, plan, iteration: int) -> bool:
+    """The strike point of both processes: the fault strikes at the first decision at or after its step;
+    whether the HOSV is halted (stopped or left) from now on."""
+    if plan.struck_at is None and not plan.ongoing and hosv.env.now >= plan.step:
+        strike(hosv, plan, iteration)
+    return hosv.halted
+
+
 def life(hosv: FaultyHosv, iteration: int):
     """Every-step mode: :func:`reference.life` with the fault's strike point at each decision."""
     env, world, plan = hosv.env, hosv.world, hosv.plan
@@ -239,9 +247,7 @@ def life(hosv: FaultyHosv, iteration: int):
         yield reference.decision_phase(env)
         if world.deadlocked_now():
             return
-        if plan.struck_at is None and not plan.ongoing and env.now >= plan.step:
-            strike(hosv, plan, iteration)
-        if hosv.halted:
+        if out_of_action(hosv, plan, iteration):
             return
         action, performed = hosv._fire()
         if hosv._travelling(action, performed):
@@ -259,9 +265,7 @@ def life_at_decision_points(hosv: FaultyHosv, iteration: int):
         yield hosv.decision_phase(env)
         if world.deadlocked_now():
             return
-        if plan.struck_at is None and not plan.ongoing and env.now >= plan.step:
-            strike(hosv, plan, iteration)
-        if hosv.halted:
+        if out_of_action(hosv, plan, iteration):
             return
         action, performed = hosv._fire()
         if hosv._travelling(action, performed):
