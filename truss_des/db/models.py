@@ -169,14 +169,9 @@ class ViewBase(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING_CONVENTION)
 
 
-class FiredRule(ViewBase):
-    """One rule firing of one HOSV, with the strength update it received at the iteration's end.
-
-    A view since revision 0007 (:mod:`truss_des.db.compact`): the rows are stored as codes in
-    ``fired_compact`` (two firings a row) and, the rare firing a code cannot hold, in
-    ``fired_rules_wide``; the view decodes them into these sixteen columns, the table's of before."""
-
-    __tablename__ = "fired_rules"
+class FiredColumns:
+    """The sixteen columns of a fired rule, as the view ``fired_rules`` shows them and ``fired_rules_wide``
+    stores them: one declaration for both."""
 
     run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
     iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -196,7 +191,18 @@ class FiredRule(ViewBase):
     strength_after: Mapped[float] = mapped_column(Double)
 
 
-class FiredRuleWide(Base):
+class FiredRule(FiredColumns, ViewBase):
+    """One rule firing of one HOSV, with the strength update it received at the iteration's end.
+
+    A view since revision 0007 (:mod:`truss_des.db.compact`): the rows are stored as codes in
+    ``fired_compact`` (two firings a row) and, the rare firing a code cannot hold, in
+    ``fired_rules_wide``; the view decodes them into these sixteen columns, the table's of before."""
+
+    __tablename__ = "fired_rules"
+
+
+
+class FiredRuleWide(FiredColumns, Base):
     """A firing the compact codes cannot hold (a value outside a code's bit range), stored as it is.
 
     The table ``fired_rules`` was up to revision 0006, under another name; empty in default runs."""
@@ -209,22 +215,6 @@ class FiredRuleWide(Base):
         {"sqlite_with_rowid": False},
     )
 
-    run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
-    hosv: Mapped[int] = mapped_column(SmallInteger, primary_key=True)
-    order_i: Mapped[int] = mapped_column(Integer, primary_key=True)
-    sim_time: Mapped[int] = mapped_column(Integer)
-    previous_action: Mapped[int] = mapped_column(SmallInteger)
-    location: Mapped[int] = mapped_column(SmallInteger)
-    beams_remain: Mapped[int] = mapped_column(SmallInteger)
-    connected: Mapped[int] = mapped_column(SmallInteger)
-    rule_id: Mapped[int | None] = mapped_column(Integer)
-    action: Mapped[int] = mapped_column(SmallInteger)
-    performed: Mapped[bool] = mapped_column(Boolean)
-    position: Mapped[int] = mapped_column(Integer)
-    strength_before: Mapped[float] = mapped_column(Double)
-    delta: Mapped[float] = mapped_column(Double)
-    strength_after: Mapped[float] = mapped_column(Double)
 
 
 class FiredCompact(Base):
