@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+from pathlib import Path
 
 import pytest
 from db_support import dump, pg_url  # noqa: F401 - pg_url is a fixture
@@ -239,6 +240,27 @@ def test_another_deadlock_row_or_fingerprint_is_refused(tmp_path):
     assert result.exit_code == 3
     assert "another model revision or with a rule file that changed" in " ".join(result.output.split())
     assert _count(f"sqlite:///{lower}", "SELECT count(*) FROM fired_rules") == 0
+
+
+def test_a_relative_rule_file_not_found_from_here_is_named_not_blamed_on_the_model(tmp_path, monkeypatch):
+    """A run made with ``rules.rule_set=rules/mine.toml`` replays from the directory it was made in; from
+    another one the message names the missing file and what to do (exit 3, nothing written)."""
+    made_in = tmp_path / "made-in"
+    (made_in / "rules").mkdir(parents=True)
+    (made_in / "rules" / "mine.toml").write_text(
+        (Path(__file__).resolve().parents[1] / "truss_des" / "rulesets" / "paper.toml").read_text())
+    monkeypatch.chdir(made_in)
+    db = tmp_path / "lower.db"
+    _store(str(db), {**SMALL, "rules": {"rule_set": "rules/mine.toml"}}, "iterations")
+    monkeypatch.chdir(tmp_path)
+    result = _cli("replay", "--db", str(db), "--run", "1")
+    message = " ".join(result.output.split())
+    assert result.exit_code == 3 and "its rule file 'rules/mine.toml' is not found from" in message
+    assert "run this command from the directory the run was made in" in message and "fingerprint" not in message
+    assert _count(f"sqlite:///{db}", "SELECT count(*) FROM fired_rules") == 0
+    monkeypatch.chdir(made_in)
+    assert _cli("replay", "--db", str(db), "--run", "1").exit_code == 0
+    assert _count(f"sqlite:///{db}", "SELECT count(*) FROM fired_rules") > 0
 
 
 @pytest.mark.parametrize("args, message", [

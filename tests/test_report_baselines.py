@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import shutil
 import sqlite3
+from datetime import datetime
 from pathlib import Path
 
 import pandas as pd
@@ -16,6 +17,7 @@ from typer.testing import CliRunner
 from test_report_output import small_sweep
 from truss_des.cli.main import app
 from truss_des.config import MODEL_REVISION
+from truss_des.db import optima
 from truss_des.report import baselines, figures
 from truss_des.report.summary import ReportError
 from truss_des.sweep import run_sweep
@@ -37,13 +39,14 @@ def stored(tmp_path_factory) -> Path:
 
 
 def with_optima(source: Path, target: Path, rows: list[tuple]) -> Path:
-    """A copy of ``source`` with a table ``optima`` as ``truss-des optimum`` stores it."""
+    """A copy of ``source`` with rows (hosv, geometry, triangles, steps, bound_kind, lower_bound) in table
+    ``optima``, stored the way ``truss-des optimum`` stores them."""
     shutil.copy(source, target)
-    with sqlite3.connect(target) as c:
-        c.execute("CREATE TABLE optima (id INTEGER PRIMARY KEY, hosv INTEGER, geometry TEXT, config_fingerprint TEXT,"
-                  " steps INTEGER, bound_kind TEXT, lower_bound INTEGER, schedule JSON, created_at TEXT)")
-        c.executemany("INSERT INTO optima (hosv, geometry, config_fingerprint, steps, bound_kind, lower_bound, schedule,"
-                      " created_at) VALUES (?, ?, 'f', ?, ?, ?, '[]', '2026-01-01')", rows)
+    for number, (hosv, geometry, triangles, steps, kind, lower) in enumerate(rows):
+        optima.save(target, {"hosv": hosv, "geometry": geometry, "triangles": triangles, "config_fingerprint": f"f{number}",
+                             "steps": steps, "bound_kind": kind, "lower_bound": lower, "schedule": "[]",
+                             "created_at": datetime(2026, 1, 1), "config": {}, "time_limit": 1.0, "solve_seconds": 0.1,
+                             "expanded": 1, "model_revision": MODEL_REVISION, "package_version": "test"})
     return target
 
 
@@ -71,7 +74,7 @@ def test_the_study_labels_every_run_and_writes_every_file(stored, tmp_path):
     assert "truss-des report --db baselines.db --out results/out --study baselines" in readme
 
 
-def test_without_an_optima_table_the_report_says_how_to_compute_it(stored, tmp_path):
+def test_without_a_stored_optimum_the_report_says_how_to_compute_it(stored, tmp_path):
     result = baselines.write_baselines(stored, tmp_path / "out")
     assert result.data.optimum is None
     assert "optimum not computed: run `truss-des optimum" in (tmp_path / "out" / "README.md").read_text()
@@ -82,9 +85,10 @@ def test_without_an_optima_table_the_report_says_how_to_compute_it(stored, tmp_p
 
 
 def test_a_stored_optimum_is_drawn_on_panel_i_and_divides_the_steps(stored, tmp_path):
-    """hosv 2: exact 4; hosv 3: a schedule of 6 steps with a proven lower bound 5; a chain row is ignored."""
-    db = with_optima(stored, tmp_path / "o.db", [(2, "warren", 4, "exact", 4), (3, "warren", 6, "upper", 5),
-                                                 (3, "chain", 1, "exact", 1)])
+    """hosv 2: exact 4; hosv 3: a schedule of 6 steps with a proven lower bound 5; rows of a chain truss and of
+    a larger warren truss are another world and ignored."""
+    db = with_optima(stored, tmp_path / "o.db", [(2, "warren", 1, 4, "exact", 4), (3, "warren", 1, 6, "upper", 5),
+                                                 (3, "chain", 1, 1, "exact", 1), (2, "warren", 6, 3, "exact", 3)])
     result = baselines.write_baselines(db, tmp_path / "out")
     optimum = result.data.optimum
     assert optimum.to_dict("records") == [{"hosv": 2, "lower": 4.0, "upper": 4.0, "exact": True},

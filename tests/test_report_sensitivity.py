@@ -41,7 +41,8 @@ def test_run_writes_the_table_the_heat_map_and_each_alternatives_claims(dbs, tmp
     frame = sensitivity.run(dbs, tmp_path, alternatives)
     assert list(frame["alternative"]) == ["default_full", "tolerant"]
     table = pd.read_csv(tmp_path / "sensitivity.csv")
-    assert set(table[["claim1", "claim2", "claim3", "claim4"]].stack()) <= set(sensitivity.claim_checks.VERDICTS)
+    # the sweep ran (a) and (e) only: every claim is about a method it lacks ((b); (c), (d)), so none is tested
+    assert set(table[["claim1", "claim2", "claim3", "claim4"]].stack()) == {sensitivity.claim_checks.NOT_TESTED}
     for name in ("sensitivity.md", "sensitivity.png", "sensitivity.svg", "default_full/claims.md",
                  "tolerant/summary.csv"):
         assert (tmp_path / name).exists(), name

@@ -240,11 +240,27 @@ def test_an_iteration_that_did_not_deadlock_says_there_is_nothing_to_audit(clien
     assert client.get(f"/run/{RUN_COMPLETE}/iteration/1/audit.json").status_code == 409
 
 
-def test_an_iteration_of_a_run_stored_without_its_trace_gives_the_audit_s_message(client, ui_db):  # noqa: F811
+def test_an_iteration_of_a_run_stored_without_its_trace_is_replayed_into_the_same_audit(client, ui_db, monkeypatch):  # noqa: F811
+    """Run 8 is run 7 stored at --trace outcomes: its audit is replayed, says so, and shows run 7's content."""
     number = sql(ui_db, "SELECT MIN(number) FROM iterations WHERE run_id = ? AND outcome = 'deadlock'",
                  RUN_OUTCOMES)[0][0]
-    page = client.get(f"/run/{RUN_OUTCOMES}/iteration/{number}").text
-    assert "--trace outcomes" in html.unescape(page) and "gantt" not in figures(page)
+    monkeypatch.chdir(ui_db.parent)  # the runs' rule set is a relative path, read from where they were made
+    replayed = client.get(f"/run/{RUN_OUTCOMES}/iteration/{number}").text
+    assert "trace not stored; replayed from the configuration and seed" in html.unescape(replayed)
+    stored = client.get(f"/run/{RUN_SCRIPT}/iteration/{number}").text
+    assert figures(replayed)["gantt"] == figures(stored)["gantt"]
+    assert client.get(f"/run/{RUN_OUTCOMES}/iteration/{number}/audit.json").json()["fired_rules"] == \
+        client.get(f"/run/{RUN_SCRIPT}/iteration/{number}/audit.json").json()["fired_rules"]
+
+
+def test_a_run_that_cannot_be_replayed_here_says_why_on_its_iteration_page(client, ui_db):  # noqa: F811
+    """From another directory the relative rule file is not found: the page names it and what to do."""
+    number = sql(ui_db, "SELECT MIN(number) FROM iterations WHERE run_id = ? AND outcome = 'deadlock'",
+                 RUN_OUTCOMES)[0][0]
+    response = client.get(f"/run/{RUN_OUTCOMES}/iteration/{number}")
+    text = html.unescape(response.text)
+    assert response.status_code == 200 and "cannot be replayed: its rule file" in text
+    assert "run this command from the directory the run was made in" in text and "gantt" not in figures(response.text)
 
 
 # -- sweeps, comparison, query ---------------------------------------------------------------------

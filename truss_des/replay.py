@@ -36,11 +36,12 @@ from collections import namedtuple
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Connection
 
-from truss_des.config import Config, ConfigError, build_config
+from truss_des.config import BUILTIN_RULE_SETS, Config, ConfigError, build_config
 from truss_des.db.database import Database, Target, reading
 from truss_des.db.replayed import (
     StoredRule,
@@ -239,6 +240,13 @@ def build_stored_config(run: StoredRun) -> Config:
     except Exception as exc:  # noqa: BLE001 - a rule file that cannot be read, say
         raise ReplayMismatch(f"run {run.id} cannot be replayed: its configuration does not build here ({exc}); "
                              f"{_provenance(run)}") from None
+    missing = sorted(spec for spec in {config.rules.rule_set, *config.rules.per_hosv.values()}
+                     if spec not in BUILTIN_RULE_SETS and not Path(spec).is_file())
+    if missing:
+        raise ReplayMismatch(
+            f"run {run.id} cannot be replayed: its rule file {', '.join(map(repr, missing))} is not found from "
+            f"{Path.cwd()} (a relative path is read from the directory a command runs in): run this command from "
+            f"the directory the run was made in; nothing was written")
     try:
         now = config.fingerprint()
     except OSError as exc:

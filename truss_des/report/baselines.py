@@ -20,12 +20,11 @@ The study is chosen by ``--study baselines``; the sweep is ``--sweep ID``, or th
 with ``baselines``, or the only sweep. A run's *method* here is its learner's: the letter of its deadlock
 method under profit sharing, ``untrained`` or ``q-learning`` (:func:`arm`).
 
-**The optimum hook.** ``truss-des optimum`` (built separately) stores the fewest steps in which N HOSVs can
-build the truss with global information in a table ``optima``. When the database has that table,
-:func:`load_optima` reads ``hosv, geometry, steps, bound_kind, lower_bound`` of the sweep's geometry — nothing
-else — and the figure and tables use it; without it the report says "optimum not computed" and how to compute
-it. The rows are matched by team size and geometry only: the optimum must have been computed for the sweep's
-world (same truss size, positions and capacities).
+**The optimum.** ``truss-des optimum`` stores the fewest steps in which N HOSVs can build the truss with global
+information in table ``optima``. :func:`load_optima` takes the rows of the sweep's world (its geometry and number
+of triangles) and the figure and tables use them; without one the report says "optimum not computed" and how to
+compute it. Rows are matched by team size, geometry and truss size: positions and capacities must be the sweep's
+too (the optimum's own configuration fingerprint says which world it solved).
 """
 
 from __future__ import annotations
@@ -38,10 +37,10 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from sqlalchemy import column, inspect, select, table
+from sqlalchemy import inspect
 
 from truss_des.config import METHODS, Config
-from truss_des.db import loaders
+from truss_des.db import loaders, optima
 from truss_des.db.database import Database, Target, reading
 from truss_des.report import figures
 from truss_des.report.summary import ReportError, as_dict, flatten, summarize
@@ -71,7 +70,7 @@ class BaselinesData:
     runs: pd.DataFrame  # the runs table, ``method`` replaced by :func:`arm`
     iterations: pd.DataFrame
     base: dict[str, Any]
-    optimum: pd.DataFrame | None  # per hosv: lower, upper, exact (see optimum_bounds); None: no optima table
+    optimum: pd.DataFrame | None  # per hosv: lower, upper, exact (see optimum_bounds); None: none stored
     skipped: dict[str, int] = field(default_factory=dict)
 
 
@@ -155,22 +154,25 @@ def load_baselines(url: Target, sweep_id: int | None = None) -> BaselinesData:
                             kind="stable").reset_index(drop=True)
     iterations = loaders.load_iterations(url, run_id=[int(i) for i in runs["id"]])
     iterations = iterations[["run_id", "number", "outcome", "steps", "deadlock_kind"]].reset_index(drop=True)
-    optimum = load_optima(url, base.get("truss.geometry", "warren"))
+    defaults = Config().truss
+    optimum = load_optima(url, base.get("truss.geometry", defaults.geometry),
+                          int(base.get("truss.triangles", defaults.triangles)))
     return BaselinesData(chosen, name, spec, runs, iterations, base, optimum, skipped)
 
 
-def load_optima(url: Target, geometry: str) -> pd.DataFrame | None:
-    """The optimum per team size for ``geometry`` from the table ``optima`` (None when the table does not exist).
+def load_optima(url: Target, geometry: str, triangles: int) -> pd.DataFrame | None:
+    """The optimum per team size of the sweep's world (``geometry``, ``triangles``) from table ``optima``; None
+    when no optimum of that world is stored (or the table does not exist: a database older than migration 0008).
 
-    Reads the columns ``hosv, geometry, steps, bound_kind, lower_bound`` only, and combines them with
-    :func:`optimum_bounds`."""
+    Uses ``hosv, geometry, steps, bound_kind, lower_bound`` and combines them with :func:`optimum_bounds`."""
     with reading(Database.of(url)) as connection:
         if not inspect(connection).has_table("optima"):
             return None
-        optima = table("optima", *(column(name) for name in OPTIMA_COLUMNS))
-        query = select(*optima.c).where(optima.c.geometry == geometry).order_by(optima.c.hosv)
-        rows = pd.read_sql(query, connection)
-    return optimum_bounds(rows)
+        rows = optima.load_optima(connection)
+    rows = rows[(rows["geometry"] == geometry) & (rows["triangles"] == triangles)]
+    if rows.empty:
+        return None
+    return optimum_bounds(rows[list(OPTIMA_COLUMNS)].reset_index(drop=True))
 
 
 def optimum_bounds(rows: pd.DataFrame) -> pd.DataFrame:

@@ -194,6 +194,7 @@ def _flat_config(config: Any) -> list[tuple[str, Any]]:
 def _audit_or_page(request: Request) -> tuple[Any, Response | None]:
     """The audit of the iteration named by the URL, or the page to show instead (404, not a deadlock)."""
     from truss_des.audit import AuditError, audit_iteration
+    from truss_des.replay import ReplayMismatch
 
     board: Dashboard = request.app.state.board
     run_id, number = request.path_params["run_id"], request.path_params["number"]
@@ -211,7 +212,7 @@ def _audit_or_page(request: Request) -> tuple[Any, Response | None]:
                                 message=message)
     try:
         return audit_iteration(board.database, run_id, number), None
-    except AuditError as exc:  # e.g. the run was stored without its fired rules (--trace outcomes)
+    except (AuditError, ReplayMismatch) as exc:  # e.g. a run stored without its trace that does not replay here
         return None, board.page(request, "iteration.html", run=row, iteration=iteration, audit=None,
                                 message=str(exc))
 
