@@ -43,8 +43,9 @@ from truss_des.config import METHODS, Config
 from truss_des.db import loaders, optima
 from truss_des.db.database import Database, Target, reading
 from truss_des.report import figures
-from truss_des.report.summary import ReportError, as_dict, flatten, summarize
-from truss_des.report.study import _spec_keys, provenance_lines, spec_toml
+from truss_des.report.summary import ReportError, flatten, summarize
+from truss_des.report import sweeps as stored_sweeps
+from truss_des.report.study import provenance_lines, spec_toml
 from truss_des.vocabulary import Outcome
 
 STUDY = "baselines"
@@ -96,23 +97,18 @@ def arm(flat: Mapping[str, Any]) -> str:
 # -- reading ----------------------------------------------------------------------------------------------
 
 
-def choose_sweep(url: Database, sweep_id: int | None) -> tuple[int | None, str | None, dict[str, Any]]:
+def choose_sweep(url: Database, sweep_id: int | None) -> tuple[int, str, dict[str, Any]]:
     """``sweep_id``; else the only sweep named ``baselines...``; else the only sweep."""
     sweeps = loaders.load_sweeps(url)
-    listing = "; ".join(f"{int(r.id)} {r.name!r}" for r in sweeps.itertuples()) or "none"
     if sweep_id is not None:
-        found = sweeps[sweeps["id"] == sweep_id]
-        if found.empty:
-            raise ReportError(f"no sweep {sweep_id} in the database (sweeps: {listing})")
-    else:
-        found = sweeps[sweeps["name"].astype(str).str.startswith(STUDY)]
-        if found.empty:
-            found = sweeps
-        if len(found) != 1:
-            raise ReportError(f"the database holds no single baselines sweep (sweeps: {listing}); run "
-                              "`truss-des sweep --preset baselines --db DB` first, or name a sweep with --sweep ID")
-    row = found.iloc[0]
-    return int(row["id"]), str(row["name"]), as_dict(row["spec"])
+        return stored_sweeps.chosen(stored_sweeps.sweep_by_id(sweeps, sweep_id))
+    found = sweeps[sweeps["name"].astype(str).str.startswith(STUDY)]
+    if found.empty:
+        found = sweeps
+    if len(found) != 1:
+        raise ReportError(f"the database holds no single baselines sweep (sweeps: {stored_sweeps.listing(sweeps)}); "
+                          "run `truss-des sweep --preset baselines --db DB` first, or name a sweep with --sweep ID")
+    return stored_sweeps.chosen(found.iloc[0])
 
 
 def _common_base(flats: list[dict[str, Any]]) -> dict[str, Any]:
@@ -132,18 +128,8 @@ def load_baselines(url: Target, sweep_id: int | None = None) -> BaselinesData:
     """Read the sweep's finished runs and iterations and the stored optimum; write nothing."""
     url = Database.of(url)
     chosen, name, spec = choose_sweep(url, sweep_id)
-    runs = loaders.load_runs(url)
-    keys = _spec_keys(spec)  # runs the sweep reused from another sweep of the same database count too
-    runs = runs[(runs["sweep_id"] == chosen) | runs["run_key"].isin(keys)]
-    if runs.empty:
-        raise ReportError(f"sweep {chosen} {name!r} has no runs yet; run its sweep first")
-    skipped = {str(k): int(v) for k, v in runs.loc[runs["status"] != "complete", "status"].value_counts().items()}
-    runs = runs[runs["status"] == "complete"].copy()
-    if runs.empty:
-        raise ReportError(f"none of the runs of sweep {chosen} {name!r} finished (statuses: {skipped}); "
-                          "finish the sweep first")
-    runs["config"] = [as_dict(c) for c in runs["config"]]
-    flats = [flatten(c) for c in runs["config"]]
+    finished = stored_sweeps.finished_runs(url, chosen, name, spec)
+    runs, flats, skipped = finished.runs, finished.flats, finished.skipped
     runs["method"] = [arm(flat) for flat in flats]
     if not set(runs["method"]) & set(figures.BASELINES):
         raise ReportError(f"sweep {chosen} {name!r} has no untrained or Q-learning runs, so it is no baselines "

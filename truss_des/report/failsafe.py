@@ -36,6 +36,7 @@ from matplotlib.figure import Figure
 from truss_des.db import loaders
 from truss_des.db.database import Database, Target
 from truss_des.report import figures
+from truss_des.report import sweeps as stored_sweeps
 from truss_des.report.summary import ReportError, as_dict, flatten
 from truss_des.sim.learner import first_convergence
 
@@ -63,12 +64,9 @@ def choose_sweeps(url: Target, sweep_id: int | None) -> tuple[list[int], str]:
     """The study's sweeps: every sweep named like ``sweep_id`` (or like the failsafe preset), so that a study
     run in passes (``--seeds 2``, then ``--seeds 5``: the second reuses the first's runs) is read whole."""
     sweeps = loaders.load_sweeps(url)
-    listing = "; ".join(f"{int(r.id)} {r.name!r}" for r in sweeps.itertuples()) or "none"
+    listing = stored_sweeps.listing(sweeps)
     if sweep_id is not None:
-        found = sweeps[sweeps["id"] == sweep_id]
-        if found.empty:
-            raise ReportError(f"no sweep {sweep_id} in the database (sweeps: {listing})")
-        name = str(found.iloc[0]["name"])
+        name = str(stored_sweeps.sweep_by_id(sweeps, sweep_id)["name"])
     else:
         names = sorted({str(n) for n in sweeps["name"] if str(n).startswith(SWEEP_PREFIX)})
         if not names:

@@ -42,14 +42,15 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from truss_des.config import METHODS, MODEL_REVISION, ConfigError, build_config
+from truss_des.config import MODEL_REVISION, ConfigError, build_config
 from truss_des.db import loaders
 from truss_des.db.database import Database, Target
 from truss_des.report import claims as claim_checks
 from truss_des.report import effects as effect_tables
 from truss_des.report import figures
+from truss_des.report import sweeps as stored_sweeps
 from truss_des.report.effects import NOT_TESTED
-from truss_des.report.summary import ReportError, Selection, as_dict, flatten, post_hoc_convergence, summarize
+from truss_des.report.summary import ReportError, Selection, flatten, post_hoc_convergence, summarize
 from truss_des.trace import stored_level
 
 STUDIES = ("reproduction", "failsafe")  # failsafe: truss_des.report.failsafe (issue 15)
@@ -108,36 +109,16 @@ class StudyReport:
 def choose_sweep(url: Target, sweep_id: int | None) -> tuple[int, str, dict[str, Any]]:
     """The study's sweep: ``sweep_id``, or the only sweep whose name starts with ``reproduction``."""
     sweeps = loaders.load_sweeps(url)
-    listing = "; ".join(f"{int(r.id)} {r.name!r}" for r in sweeps.itertuples()) or "none"
     if sweep_id is not None:
-        found = sweeps[sweeps["id"] == sweep_id]
-        if found.empty:
-            raise ReportError(f"no sweep {sweep_id} in the database (sweeps: {listing})")
-    else:
-        found = sweeps[sweeps["name"].astype(str).str.startswith(SWEEP_PREFIX)]
-        if found.empty:
-            raise ReportError(f"the database holds no reproduction sweep (sweeps: {listing}); run "
-                              "`truss-des sweep --preset reproduction --db DB` first, or name a sweep with --sweep ID")
-        if len(found) > 1:
-            raise ReportError(f"the database holds {len(found)} reproduction sweeps; choose one with --sweep ID "
-                              f"(sweeps: {listing})")
-    row = found.iloc[0]
-    return int(row["id"]), str(row["name"]), as_dict(row["spec"])
-
-
-def _spec_keys(spec: Mapping[str, Any]) -> set[str]:
-    """Run keys of the stored spec, when this version can still expand it (runs reused from another sweep)."""
-    from truss_des.sweep.grid import build_spec, expand
-
-    grid = dict(spec.get("grid", {}))
-    if spec.get("cases"):
-        grid["cases"] = spec["cases"]
-    try:
-        built = build_spec({**spec.get("base", {}), "grid": grid, "seeds": spec.get("seeds", 1),
-                            "root_seed": spec.get("root_seed", 0)})
-        return {run.key for run in expand(built)}
-    except ConfigError:
-        return set()
+        return stored_sweeps.chosen(stored_sweeps.sweep_by_id(sweeps, sweep_id))
+    found = sweeps[sweeps["name"].astype(str).str.startswith(SWEEP_PREFIX)]
+    if found.empty:
+        raise ReportError(f"the database holds no reproduction sweep (sweeps: {stored_sweeps.listing(sweeps)}); run "
+                          "`truss-des sweep --preset reproduction --db DB` first, or name a sweep with --sweep ID")
+    if len(found) > 1:
+        raise ReportError(f"the database holds {len(found)} reproduction sweeps; choose one with --sweep ID "
+                          f"(sweeps: {stored_sweeps.listing(sweeps)})")
+    return stored_sweeps.chosen(found.iloc[0])
 
 
 def spec_order(spec: Mapping[str, Any]) -> dict[str, list[Any]]:
@@ -168,18 +149,8 @@ def load_study(url: Target, sweep_id: int | None = None, window: int = TOLERANT[
     if window < 1 or not 0 <= tolerance <= 1:
         raise ReportError(f"convergence window must be >= 1 and tolerance in [0, 1] (got {window}, {tolerance})")
     chosen, name, spec = choose_sweep(url, sweep_id)
-    runs = loaders.load_runs(url)
-    keys = _spec_keys(spec)
-    runs = runs[(runs["sweep_id"] == chosen) | runs["run_key"].isin(keys)]
-    if runs.empty:
-        raise ReportError(f"sweep {chosen} {name!r} has no runs yet; run its sweep first")
-    skipped = {str(k): int(v) for k, v in runs.loc[runs["status"] != "complete", "status"].value_counts().items()}
-    runs = runs[runs["status"] == "complete"].copy()
-    if runs.empty:
-        raise ReportError(f"none of the runs of sweep {chosen} {name!r} finished (statuses: {skipped}); "
-                          "finish the sweep first")
-    runs["config"] = [as_dict(c) for c in runs["config"]]
-    flats = [flatten(c) for c in runs["config"]]
+    finished = stored_sweeps.finished_runs(url, chosen, name, spec)
+    runs, flats, skipped = finished.runs, finished.flats, finished.skipped
     runs["method"] = [_label(flat) for flat in flats]
     runs["trained"] = runs["method"] != "untrained"
     trained_flats = [f for f, t in zip(flats, runs["trained"]) if t]
@@ -560,7 +531,7 @@ def _grid_lines(data: StudyData) -> list[str]:
         lines.append(f"- case {number}: " + " × ".join(f"`{k}` = {json.dumps(v)}" for k, v in case.items()))
     lines += ["", f"Finished runs: {len(data.runs)} ({len(data.trained)} trained, {len(data.untrained)} untrained)"
               + (f"; not finished, left out: {', '.join(f'{n} {s}' for s, n in sorted(data.skipped.items()))}"
-                 if data.skipped else "") + f". Readings (fields that vary among the trained runs): "
+                 if data.skipped else "") + ". Readings (fields that vary among the trained runs): "
               + ", ".join(f"`{r}`" for r in data.readings) + "."]
     return lines
 

@@ -255,7 +255,7 @@ def summarize(runs: pd.DataFrame | Selection) -> pd.DataFrame:
 SUBKIND_COLUMNS = ("method", "hosv", "kind", "subkind", "deadlocks", "share", "runs")
 
 
-def deadlock_subkinds(url: str | Path | URL, selection: Selection) -> pd.DataFrame:
+def deadlock_subkinds(url: Target, selection: Selection) -> pd.DataFrame:
     """Deadlocks per method x HOSVs x kind x sub-kind, with the share of the cell's deadlocks.
 
     A separate table (``deadlock_subkinds.csv``) so that ``summary.csv`` keeps its columns. Read from the
@@ -280,7 +280,7 @@ def deadlock_subkinds(url: str | Path | URL, selection: Selection) -> pd.DataFra
     return table[list(SUBKIND_COLUMNS)].sort_values(["method", "hosv", "kind", "subkind"]).reset_index(drop=True)
 
 
-def _deadlock_iterations(url: str | Path | URL, ids: list[int]) -> pd.DataFrame:
+def _deadlock_iterations(url: Target, ids: list[int]) -> pd.DataFrame:
     """``run_id, kind, subkind`` of every deadlocked iteration of the runs ``ids``, from the iteration rows
     (the sub-kind from ``deadlocks.subkind`` where the iteration row has none: stored before 0005)."""
     its, heads = Iteration.__table__, Deadlock.__table__
