@@ -107,8 +107,7 @@ def run(
             from truss_des.db.store import open_store
 
             database = parse_db(db)
-            if not again:  # looked up before the store opens: a reading connection held open beside the
-                # background writer's lost iterations when several runs wrote one SQLite file at once
+            if not again:  # looked up before the store opens (a stored run is reused without opening it)
                 from truss_des.db.runs import find_complete
 
                 reused = find_complete(database, cfg.fingerprint(), level)

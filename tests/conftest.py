@@ -108,6 +108,7 @@ def run_once(form: str) -> Callable[[dict[str, Any], dict[int, RuleSet]], Episod
 # that no longer exists is an error, so a renamed test cannot drop out of the subset unnoticed.
 FAST: dict[str, frozenset[str] | None] = {
     "test_config.py": None,
+    "test_reliability_locks.py": frozenset({"test_another_process_closing_does_not_delete_the_wal_under_a_connection_of_ours"}),
     "test_vocabulary.py": None,
     "test_records.py": None,
     "test_sim_roulette.py": None,

@@ -18,11 +18,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sqlite3
 from collections.abc import Iterator
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Union
+from urllib.parse import quote
 
 from sqlalchemy import URL, Connection, delete
 from sqlalchemy.engine import make_url
@@ -201,11 +203,29 @@ def _sqlite_file(url: URL) -> Path | None:
 
 
 def _looks_like_sqlite(path: Path, shown_path: Path) -> bool:
+    """Whether SQLite reads ``path`` as a database, asked through SQLite itself (a ``mode=ro`` connection).
+
+    Never by opening the file ourselves: closing *any* descriptor of a file releases every POSIX lock this
+    process holds on it, the locks of SQLite's own connections included, and SQLite can only guard against
+    that for descriptors it opened. A header read with ``open()`` while this process had another connection
+    to the file (a sweep's store during a merge, a run's store during a lookup) let another process's
+    closing connection believe it was the last one, checkpoint and delete the WAL under ours: the sweep died
+    with ``disk I/O error`` (a short read) and concurrent runs lost committed iterations."""
+    if not os.access(path, os.R_OK):  # asks the kernel, opens nothing
+        raise StoreError(f"cannot read {shown_path}: Permission denied")
     try:
-        with path.open("rb") as handle:
-            return handle.read(16) == b"SQLite format 3\x00"
-    except OSError as exc:
-        raise StoreError(f"cannot read {shown_path}: {exc.strerror}") from None
+        connection = sqlite3.connect(f"file:{quote(str(path.resolve()))}?mode=ro", uri=True)
+    except sqlite3.Error:
+        return True  # not ours to judge: the connection that follows reports what is wrong
+    try:
+        connection.execute("PRAGMA schema_version").fetchone()
+        return True
+    except sqlite3.DatabaseError as exc:
+        if getattr(exc, "sqlite_errorname", "") == "SQLITE_NOTADB" or "not a database" in str(exc):
+            return False
+        return True
+    finally:
+        connection.close()
 
 
 __all__ = ["Database", "Target", "reading"]
