@@ -285,8 +285,32 @@ def test_runs_lists_the_stored_runs_newest_first_with_filters(listed_db):
     assert "(3 runs)" in table and "profit-sharing" in table
 
 
+def test_runs_filters_by_seed_convergence_and_configuration_fields_as_the_dashboard_does(listed_db):
+    """One RunFilter behind both: --where FIELD=VALUE typed as written, --converged, --seed."""
+    def ids(*args: str) -> list[int]:
+        return [r["id"] for r in json.loads(invoke("runs", "--db", str(listed_db), *args, "-f", "json").stdout)]
+
+    assert ids("--where", "learning.method=e") == [3, 2]
+    assert ids("--where", "learning.method=e", "--where", "hosv=4") == [3]
+    assert ids("--where", "convergence.max_iterations=2") == [3, 2, 1]
+    assert ids("--where", "convergence.max_iterations=3") == []
+    assert ids("--converged", "no") == [3, 2, 1] and ids("--converged", "yes") == []
+    seed = json.loads(invoke("runs", "--db", str(listed_db), "-f", "json").stdout)[0]["seed"]
+    assert 3 in ids("--seed", str(seed))
+    from truss_des.db.runs import RunFilter, run_conditions
+    from truss_des.ui.queries import RunFilters, _conditions
+    ui = RunFilters(method=("e",), hosv=(4,), converged="no", where=(("learning.G", "0.5"),))
+    assert [str(c) for c in _conditions(ui)] == [str(c) for c in run_conditions(
+        RunFilter(method=("e",), hosv=(4,), converged="no", where=(("learning.G", "0.5"),)))]
+
+
 def test_runs_refuses_bad_filters_and_a_missing_database(tmp_path, listed_db):
     assert invoke("runs", "--db", str(listed_db), "--status", "done").exit_code == 2
     assert invoke("runs", "--db", str(listed_db), "--limit", "0").exit_code == 2
+    for bad, says in ((["--where", "learning.GG=1"], "'learning.GG' is not a configuration field"),
+                      (["--where", "learning.G"], "a configuration filter is FIELD=VALUE"),
+                      (["--converged", "maybe"], "--converged: must be one of yes, no, unknown")):
+        result = invoke("runs", "--db", str(listed_db), *bad)
+        assert result.exit_code == 2 and says in result.output and "Traceback" not in result.output
     missing = invoke("runs", "--db", str(tmp_path / "none.db"))
     assert missing.exit_code == 3 and not (tmp_path / "none.db").exists()

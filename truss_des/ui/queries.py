@@ -22,13 +22,21 @@ from typing import Any
 from sqlalchemy import Connection, bindparam, func, select, text
 
 from truss_des.db.models import Iteration, Run, RuleStrength, Sweep
+from truss_des.db.runs import (  # noqa: F401 - FilterError, STATUSES, config_fields: the pages' names for them
+    CONVERGED,
+    STATUSES,
+    FilterError,
+    RunFilter,
+    config_fields,
+    run_conditions,
+    where_item,
+)
 from truss_des.vocabulary import METHODS
 
 RUNS = Run.__table__
 SWEEPS = Sweep.__table__
 ITERATIONS = Iteration.__table__
 RULES = RuleStrength.__table__
-STATUSES = ("running", "complete", "interrupted", "failed")
 
 # the runs table's columns, in display order: (column, heading); sorting is allowed on each
 RUN_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -42,19 +50,6 @@ RUN_COLUMNS: tuple[tuple[str, str], ...] = (
 SORTABLE = tuple(name for name, _ in RUN_COLUMNS)
 PAGE_SIZES = (25, 50, 100, 200, 500)
 DEFAULT_PAGE_SIZE = 50
-
-
-class FilterError(ValueError):
-    """A filter, sort or page parameter that cannot be used; the message says what is allowed."""
-
-
-@lru_cache(maxsize=1)
-def config_fields() -> tuple[str, ...]:
-    """Every dotted configuration field a run stores (``learning.G``, ``rules.firing``, ...)."""
-    from truss_des.config import build_config
-    from truss_des.report.summary import flatten
-
-    return tuple(sorted(flatten(build_config({}).to_dict())))
 
 
 # -- the runs page ---------------------------------------------------------------------------------
@@ -127,9 +122,9 @@ def parse_filters(params: Mapping[str, Sequence[str]]) -> RunFilters:
     if status is not None and status not in STATUSES:
         raise FilterError(f"status must be one of {', '.join(STATUSES)}, not {status!r}")
     converged = _one(params, "converged")
-    if converged is not None and converged not in ("yes", "no", "unknown"):
+    if converged is not None and converged not in CONVERGED:
         raise FilterError(f"converged must be yes, no or unknown, not {converged!r}")
-    where = tuple(_where_item(item) for item in params.get("where", ()) if item.strip())
+    where = tuple(where_item(item) for item in params.get("where", ()) if item.strip())
     sort = _one(params, "sort") or "id"
     if sort not in SORTABLE:
         raise FilterError(f"sort must be one of {', '.join(SORTABLE)}, not {sort!r}")
@@ -144,53 +139,10 @@ def parse_filters(params: Mapping[str, Sequence[str]]) -> RunFilters:
                       order=order, page=_integer("page", _one(params, "page"), 1) or 1, per=per)
 
 
-def _where_item(item: str) -> tuple[str, str]:
-    name, sep, value = item.partition("=")
-    name, value = name.strip(), value.strip()
-    if not sep or not name:
-        raise FilterError(f"a configuration filter is FIELD=VALUE, e.g. learning.G=0.25, not {item!r}")
-    if name not in config_fields():
-        raise FilterError(f"{name!r} is not a configuration field; fields: {', '.join(config_fields())}")
-    if value.lower() in ("nan", "inf", "+inf", "-inf", "infinity", "-infinity"):
-        raise FilterError(f"{name}: {value!r} is not a usable number")
-    return name, value
-
-
-def _config_condition(name: str, value: str) -> Any:
-    """``config`` (JSON) at the dotted path ``name`` equals ``value``, typed as the user wrote it."""
-    element = RUNS.c.config[tuple(name.split("."))]
-    lowered = value.lower()
-    if lowered in ("null", "none"):
-        return element.as_string().is_(None)
-    if lowered in ("true", "false"):
-        return element.as_boolean() == (lowered == "true")
-    try:
-        number = float(value)
-    except ValueError:
-        return element.as_string() == value
-    return element.as_float() == number
-
-
 def _conditions(filters: RunFilters) -> list[Any]:
-    found: list[Any] = []
-    if filters.method:
-        found.append(RUNS.c.method.in_(filters.method))
-    if filters.hosv:
-        found.append(RUNS.c.hosv.in_(filters.hosv))
-    if filters.seed is not None:
-        found.append(RUNS.c.seed == filters.seed)
-    if filters.status is not None:
-        found.append(RUNS.c.status == filters.status)
-    if filters.converged == "yes":
-        found.append(RUNS.c.converged.is_(True))
-    elif filters.converged == "no":
-        found.append(RUNS.c.converged.is_(False))
-    elif filters.converged == "unknown":
-        found.append(RUNS.c.converged.is_(None))
-    if filters.sweep is not None:
-        found.append(RUNS.c.sweep_id == filters.sweep)
-    found.extend(_config_condition(name, value) for name, value in filters.where)
-    return found
+    return run_conditions(RunFilter(method=filters.method, hosv=filters.hosv, seed=filters.seed,
+                                    status=filters.status, converged=filters.converged, sweep=filters.sweep,
+                                    where=filters.where))
 
 
 @dataclass(frozen=True)
