@@ -15,7 +15,7 @@ import typer
 from rich.markup import escape
 
 from truss_des.cli.common import DEFAULT_DB, console, err_console, fail, parse_db, user_errors
-from truss_des.cli.output import Format, print_json
+from truss_des.cli.output import Format, jsonable, print_json
 from truss_des.config import parse_override
 from truss_des.errors import EXIT_USAGE
 
@@ -64,7 +64,7 @@ def report(
     if curve_window < 1:
         raise fail(f"--curve-window must be at least 1 (got {curve_window})", EXIT_USAGE)
     if study == "baselines":
-        _baselines(db, out, sweep, where, window, tolerance, curve_window)
+        _baselines(db, out, sweep, where, window, tolerance, curve_window, format_ == Format.json)
         return
     if study is not None:
         _study(db, out, study, sweep, where, window, tolerance, format_ == Format.json)
@@ -100,8 +100,13 @@ def report_data(result, out: Path) -> dict[str, Any]:
 report.__doc__ += "\n\n" + EPILOG
 
 
+def _records(frame) -> list[dict[str, Any]]:
+    """A summary table as JSON rows (NaN as null)."""
+    return [jsonable(row) for row in frame.to_dict("records")]
+
+
 def _baselines(db: str, out: Path, sweep: int | None, where: list[str] | None, window: int | None,
-               tolerance: float | None, curve_window: int) -> None:
+               tolerance: float | None, curve_window: int, as_json: bool = False) -> None:
     from truss_des.report import ReportError
     from truss_des.report.baselines import write_baselines
 
@@ -113,6 +118,11 @@ def _baselines(db: str, out: Path, sweep: int | None, where: list[str] | None, w
             result = write_baselines(parse_db(db), out, sweep_id=sweep, curve_window=curve_window)
         except ReportError as exc:
             raise fail(str(exc), EXIT_USAGE) from None
+    if as_json:
+        print_json({"out": str(out), "runs": len(result.data.runs), "sweep_id": result.data.sweep_id,
+                    "files": [p.name for p in result.files], "verdict": [line.removeprefix("* ") for line in result.verdict],
+                    "summary": _records(result.summary), "comparison": _records(result.comparison)})
+        return
     console.print(f"{len(result.data.runs)} runs → {out}: " + ", ".join(p.name for p in result.files), highlight=False)
     for line in result.verdict:
         console.print(f"  {line}", highlight=False)
@@ -126,7 +136,7 @@ def _study(db: str, out: Path, study: str, sweep: int | None, where: list[str] |
     if where:
         raise fail("--where does not apply to --study: a study reads every run of its sweep", EXIT_USAGE)
     if study == "failsafe":
-        _failsafe(db, out, sweep, window, tolerance)
+        _failsafe(db, out, sweep, window, tolerance, as_json)
         return
     with user_errors():
         try:
@@ -154,7 +164,8 @@ def _study(db: str, out: Path, study: str, sweep: int | None, where: list[str] |
                       highlight=False)
 
 
-def _failsafe(db: str, out: Path, sweep: int | None, window: int | None, tolerance: float | None) -> None:
+def _failsafe(db: str, out: Path, sweep: int | None, window: int | None, tolerance: float | None,
+              as_json: bool = False) -> None:
     from truss_des.report import ReportError
     from truss_des.report.failsafe import write_failsafe
     from truss_des.report.study import _shown
@@ -167,6 +178,11 @@ def _failsafe(db: str, out: Path, sweep: int | None, window: int | None, toleran
             result = write_failsafe(parse_db(db), out, sweep_id=sweep, shown=_shown(out))
         except ReportError as exc:
             raise fail(str(exc), EXIT_USAGE) from None
+    if as_json:
+        print_json({"out": str(out), "runs": len(result.runs), "sweep": result.sweep_name,
+                    "files": [p.name for p in result.files], "verdict": result.verdict,
+                    "summary": _records(result.summary)})
+        return
     console.print(f"{len(result.runs)} runs → {out}: " + ", ".join(p.name for p in result.files), highlight=False)
     console.print(f"  the paper's fail-safe claim ((c)–(e) recover, (a), (b) do not): [bold]{result.verdict}[/]",
                   highlight=False)

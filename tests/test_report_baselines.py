@@ -4,6 +4,7 @@ wins; the preset; and clear errors."""
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 import sqlite3
@@ -149,6 +150,13 @@ def test_the_cli_writes_the_study_and_refuses_options_that_do_not_apply(stored, 
     assert refused.exit_code == 2 and "do not apply to --study baselines" in refused.output
     unknown = runner.invoke(app, ["report", "--db", str(stored), "--out", str(tmp_path / "z"), "--study", "nope"])
     assert unknown.exit_code == 2 and "baselines" in unknown.output
+    scripted = runner.invoke(app, ["report", "--db", str(stored), "--out", str(tmp_path / "j"), "--study", "baselines",
+                                   "--format", "json"])
+    assert scripted.exit_code == 0, scripted.output
+    data = json.loads(scripted.stdout)
+    assert data["runs"] == 16 and "README.md" in data["files"] and data["verdict"][0].startswith("Against untrained")
+    assert [(r["method"], r["hosv"]) for r in data["summary"]] == [
+        (m, h) for m in ("c", "e", "untrained", "q-learning") for h in (2, 3)]
 
 
 def test_a_paper_figure_draws_exactly_the_methods_legend_as_before(stored):

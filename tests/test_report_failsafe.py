@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -36,6 +38,16 @@ def test_the_study_writes_its_files_and_a_verdict(study):
     readme = (out / "README.md").read_text()
     assert "not tested" in readme  # the smoke sweep has (c) and (e) only: no (a), (b) to compare with
     assert "truss-des report --db failsafe.db --out" in readme and "model revision 3" in readme
+
+
+def test_format_json_gives_the_verdict_and_summary_to_a_script(study, tmp_path):
+    db, out, _output = study
+    result = cli("report", "--db", str(db), "--out", str(tmp_path / "j"), "--study", "failsafe", "--format", "json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    written = pd.read_csv(out / "summary.csv")
+    assert data["verdict"] == "not tested" and data["runs"] == len(pd.read_csv(out / "runs.csv"))
+    assert [(r["method"], r["mode"]) for r in data["summary"]] == list(zip(written["method"], written["mode"]))
 
 
 def test_each_run_row_matches_its_stored_iterations(study):
