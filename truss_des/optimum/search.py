@@ -415,20 +415,56 @@ def astar(g: Geometry, incumbent: Node | None, deadline: float) -> SearchResult:
     return SearchResult(steps, min(min(entry[0] for entry in open_list), bound), False, schedule, expanded)
 
 
-def solve(g: Geometry, time_limit: float, width: int = 8) -> SearchResult:
-    """The optimum within ``time_limit`` seconds: exact, or a proven lower bound and the best schedule found."""
+def path_of(g: Geometry, moves: list[tuple[int, ...]]) -> Node:
+    """The node reached by playing the joint actions ``moves`` from the start (a schedule found elsewhere)."""
+    node = Node(model.initial(g), None, None)
+    for joint in moves:
+        node = Node(model.step(g, node.state, joint), node, joint)
+    return node
+
+
+def solve(g: Geometry, time_limit: float, width: int = 8, relaxation: bool = True) -> SearchResult:
+    """The optimum within ``time_limit`` seconds: exact, or a proven lower bound and the best schedule found.
+
+    In order, each phase stopping early once the bounds meet: the flow relaxation's lower bound
+    (:mod:`truss_des.optimum.relax`, up to 40 % of the time, when OR-Tools is installed and
+    ``relaxation``); the coordinated teams and the beam search; the nested Monte-Carlo search of
+    :mod:`truss_des.optimum.upper` (up to 60 % of the time in all); A* with the rest. The lower bound
+    printed is the larger of the relaxation's and A*'s, both proven.
+    """
+    from truss_des.optimum import relax, upper
+
     began = time.monotonic()
     deadline = began + time_limit
+    notes: list[str] = []
+    start_bound = lower_bound(g, model.initial(g))
+    proven = start_bound
+    if relaxation and relax.available() and g.hosv >= 3:  # fewer never connect a vertex (docs/model.md)
+        proven, verdicts = relax.lower_bound(g, start_bound, g.max_steps, 0.4 * time_limit)
+        notes.append("relaxation: " + ", ".join(f"T={v.horizon} {v.status} ({v.seconds:.1f} s)" for v in verdicts))
     incumbent = best_team(g, deadline)
     team = best_team_parameters(g)
-    for beam_width in (width, 4 * width):  # a wider second pass while half the time is left
-        if time.monotonic() > began + time_limit / 4:
+    for beam_width in (width, 4 * width):  # a wider second pass while time is left
+        if time.monotonic() > began + 0.45 * time_limit or (incumbent is not None and incumbent.state.t <= proven):
             break
-        found = beam_search(g, beam_width, began + time_limit / 2, team)
+        found = beam_search(g, beam_width, began + 0.5 * time_limit, team)
         if found is not None and (incumbent is None or found.state.t < incumbent.state.t):
             incumbent = found
-        if incumbent is not None and incumbent.state.t <= lower_bound(g, model.initial(g)):
-            break  # it meets the lower bound of the start: optimal already
-    result = astar(g, incumbent, deadline)
+    if incumbent is None or incumbent.state.t > proven:
+        better = upper.improve(g, model.initial(g), incumbent.state.t if incumbent is not None else None,
+                               began + 0.6 * time_limit, floor=proven)
+        if better is not None:
+            node = path_of(g, better[1])
+            if node.state.outcome == "complete" and (incumbent is None or node.state.t < incumbent.state.t):
+                incumbent = node
+    if incumbent is not None and incumbent.state.t <= proven:  # it meets a proven lower bound: optimal
+        result = SearchResult(incumbent.state.t, incumbent.state.t, True, schedule_of(incumbent, g.hosv))
+    else:
+        result = astar(g, incumbent, deadline)
+        if not result.exact and proven > result.lower_bound:
+            result.lower_bound = proven
+            if result.steps is not None and result.steps <= proven:
+                result.lower_bound, result.exact = result.steps, True
+    result.notes = notes
     result.seconds = time.monotonic() - began
     return result
