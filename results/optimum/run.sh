@@ -1,13 +1,13 @@
 #!/bin/sh
 # The optima of the default world (13 beams, jem_distance 2, bay_spacing 1, bay_capacity 3, deadlock period
-# derived) for 5..10 HOSVs on both geometries, at a time limit of 60 s each; writes optima.csv and schedules.json
-# from the table (about 13 minutes on a loaded 2-core machine).
+# derived) for 5..10 HOSVs on both geometries, at a time limit of 100 s each; writes optima.csv and schedules.json
+# from the table (about 22 minutes on a loaded 2-core machine).
 # Run from the repository root: sh results/optimum/run.sh
 set -e
 db=results/optimum/optima.db
 for geometry in warren chain; do
   for n in 5 6 7 8 9 10; do
-    truss-des optimum --hosv "$n" --geometry "$geometry" --time-limit 60 --db "$db" --format json > /dev/null
+    truss-des optimum --hosv "$n" --geometry "$geometry" --time-limit 100 --db "$db" --format json > /dev/null
   done
 done
 truss-des query --db "$db" --format csv \

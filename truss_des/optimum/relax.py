@@ -44,7 +44,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from truss_des.optimum.model import Geometry
+from truss_des.optimum.model import CARRY, POS, Geometry, State
 
 
 def available() -> bool:
@@ -66,8 +66,15 @@ class Verdict:
     seconds: float
 
 
-def check(g: Geometry, horizon: int, time_limit: float, workers: int = 2) -> Verdict:
-    """Decide whether the relaxation can complete the truss by time ``horizon``."""
+def check(g: Geometry, horizon: int, time_limit: float, workers: int = 2,
+          trajectory: list[State] | None = None) -> Verdict:
+    """Decide whether the relaxation can complete the truss by time ``horizon``.
+
+    ``trajectory`` (the states at times 0..horizon of a real schedule, for the tests) pins the counts
+    of empty and carrying HOSVs per cell and the vertices connected at every time to what that
+    schedule did: the relaxation must then still be feasible, or one of its constraints is not a fact
+    of the real world.
+    """
     from ortools.sat.python import cp_model
 
     began = time.monotonic()
@@ -168,6 +175,13 @@ def check(g: Geometry, horizon: int, time_limit: float, workers: int = 2) -> Ver
             for b in g.incident[v]:
                 # connecting at t needs the beam fixed before t or held at t
                 m.Add(x[v, t] - x[v, t - 1] <= fixed[b, t - 1] + held[b, t])
+    if trajectory is not None:
+        for t, state in enumerate(trajectory[:T + 1]):
+            for c in range(cells):
+                m.Add(e[t, c] == sum(1 for h in state.hosvs if h[POS] == c and not h[CARRY]))
+                m.Add(l[t, c] == sum(1 for h in state.hosvs if h[POS] == c and h[CARRY]))
+            for v in range(g.vertices):
+                m.Add(x[v, t] == int(state.connected[v]))
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = max(time_limit, 0.01)
     solver.parameters.num_workers = workers

@@ -429,7 +429,7 @@ def solve(g: Geometry, time_limit: float, width: int = 8, relaxation: bool = Tru
     In order, each phase stopping early once the bounds meet: the flow relaxation's lower bound
     (:mod:`truss_des.optimum.relax`, up to 40 % of the time, when OR-Tools is installed and
     ``relaxation``); the coordinated teams and the beam search; the nested Monte-Carlo search of
-    :mod:`truss_des.optimum.upper` (up to 60 % of the time in all); A* with the rest. The lower bound
+    :mod:`truss_des.optimum.upper` (up to 85 % of the time in all); A* with the rest. The lower bound
     printed is the larger of the relaxation's and A*'s, both proven.
     """
     from truss_des.optimum import relax, upper
@@ -452,7 +452,7 @@ def solve(g: Geometry, time_limit: float, width: int = 8, relaxation: bool = Tru
             incumbent = found
     if incumbent is None or incumbent.state.t > proven:
         better = upper.improve(g, model.initial(g), incumbent.state.t if incumbent is not None else None,
-                               began + 0.6 * time_limit, floor=proven)
+                               began + 0.85 * time_limit, floor=proven)
         if better is not None:
             node = path_of(g, better[1])
             if node.state.outcome == "complete" and (incumbent is None or node.state.t < incumbent.state.t):

@@ -9,6 +9,9 @@ stuck far above the optimum on the 13-beam truss. Here:
   wait, which lets others through a narrow bay first), holders wait for their beam to be fixed,
   connectors move on to the next free vertex, idle HOSVs at the JEM fetch a beam, go to connect or
   wait, with weights drawn per rollout, so different rollouts try different team shapes;
+* :func:`layered` is a beam search over the same joint actions, ranked either by the admissible bound
+  of :func:`truss_des.optimum.search.lower_bound` (good with many HOSVs) or by where a random rollout
+  finishes (good with few), widened each round;
 * :func:`nested` is a nested Monte-Carlo search (Cazenave 2009): at each step every joint action of
   :func:`truss_des.optimum.search.greedy_choices` (plus the rollout's own move, which may keep a
   traveller waiting) is scored by a level-below search from the child, the best sequence found so far
@@ -117,6 +120,53 @@ def nested(g: Geometry, s: State, level: int, rng: random.Random, bound: int, de
     return best, best_moves
 
 
+def layered(g: Geometry, width: int, deadline: float, rng: random.Random, rank: str,
+            bound: int = NEVER) -> tuple[int, list] | None:
+    """A beam search over :func:`~truss_des.optimum.search.greedy_choices` plus a few randomised joint
+    actions (which may keep travellers waiting): the ``width`` best states of each step go on.
+
+    ``rank`` is ``"bound"`` (the admissible :func:`~truss_des.optimum.search.lower_bound` added to the
+    time, then progress) or ``"rollout"`` (where a random rollout from the state finishes). Returns the
+    first complete (steps, joint actions), or None.
+    """
+    from truss_des.optimum.search import lower_bound
+
+    layer: list[tuple[State, list]] = [(model.initial(g), [])]
+    found = None
+    while layer:
+        ranked: dict = {}
+        for s, moves in layer:
+            if time.monotonic() > deadline:
+                raise Out
+            options = greedy_choices(s) + [random_joint(s, rng, draw_weights(rng)) for _ in range(3)]
+            for joint in dict.fromkeys(options):
+                child = model.step(g, s, joint)
+                if child.outcome == "complete":
+                    if child.t < bound and (found is None or child.t < found[0]):
+                        found = (child.t, moves + [joint])
+                    continue
+                if child.outcome is not None:
+                    continue
+                key = child.key()
+                if key in ranked:
+                    continue
+                low = child.t + lower_bound(g, child)
+                if low >= min(bound, found[0] if found else NEVER):
+                    continue
+                if rank == "bound":
+                    score = (low, -child.count, -sum(child.placed), rng.random())
+                else:
+                    finish, tail = playout(g, child, rng, min(bound, found[0] if found else NEVER), deadline)
+                    if finish < NEVER and (found is None or finish < found[0]):
+                        found = (finish, moves + [joint] + tail)
+                    score = (finish, low, -child.count, rng.random())
+                ranked[key] = (score, child, moves + [joint])
+        if found is not None and rank == "bound":
+            return found
+        layer = [(child, moves) for _, child, moves in sorted(ranked.values(), key=lambda item: item[0])[:width]]
+    return found
+
+
 def improve(g: Geometry, start: State, incumbent: int | None, deadline: float, seed: int = 0,
             floor: int = 0) -> tuple[int, list] | None:
     """Repeated nested searches (level 1, then 2) until ``deadline`` or a schedule of ``floor`` steps:
@@ -125,12 +175,18 @@ def improve(g: Geometry, start: State, incumbent: int | None, deadline: float, s
     best = incumbent if incumbent is not None else NEVER
     found = None
     level = 1
+    width = 64
     try:
         while time.monotonic() < deadline and best > floor:
+            for rank in ("bound", "rollout"):
+                result = layered(g, width if rank == "bound" else max(width // 16, 4), deadline, rng, rank, best)
+                if result is not None and result[0] < best:
+                    best, found = result[0], result
             score, moves = nested(g, start, level, rng, best, deadline)
             if score < best:
                 best, found = score, (score, moves)
             level = 2 if level == 1 else 1
+            width *= 2
     except Out:
         pass
     return found
