@@ -7,6 +7,10 @@
 * The search's optimum on small trusses equals a brute force written independently and simply:
   breadth-first over *every* joint action (all 4^N, no reduction of the actions, no heuristic, no
   dominance), states merged only when identical.
+* The flow relaxation's constraints (:mod:`truss_des.optimum.relax`) are facts of the real world: pinned
+  to the counts and connections of real complete schedules on random worlds it stays feasible; its
+  lower bound never exceeds the brute force's optimum; and the schedules the heuristic searches of
+  :mod:`truss_des.optimum.upper` find replay in the simulator in exactly their steps.
 * The optimal schedule, fired by a scripted team (:class:`~truss_des.optimum.replay.ScheduledAgent`)
   in the SimPy world, completes in exactly the optimum's steps.
 """
@@ -16,14 +20,15 @@ from __future__ import annotations
 import itertools
 import json
 import random
+import time
 
 import pytest
 from typer.testing import CliRunner
 
 from truss_des.cli.main import app
 from truss_des.config import build_config
-from truss_des.optimum import model, search
-from truss_des.optimum.optimum import compute, world_config
+from truss_des.optimum import model, relax, search, upper
+from truss_des.optimum.optimum import compute, verify, world_config
 from truss_des.optimum.replay import replay
 from truss_des.sim.records import Outcome
 
@@ -134,6 +139,90 @@ def test_two_hosvs_can_never_build_a_truss_and_both_searches_prove_it():
     assert brute_force(g, 200) is None
     result = search.solve(g, time_limit=120)
     assert result.steps is None and result.schedule is None and not result.exact
+
+
+# --- the relaxation's lower bound is proven ------------------------------------------------------------
+
+needs_ortools = pytest.mark.skipif(not relax.available(), reason="OR-Tools is not installed (extra 'optimum')")
+
+
+@needs_ortools
+@pytest.mark.parametrize("seed", range(3))
+def test_every_real_complete_schedule_satisfies_the_relaxation(seed):
+    """The counts of empty and carrying HOSVs per cell and the connections of real schedules (random
+    rollouts that complete, on random worlds: narrow bays, the JEM next to the truss or far) are a
+    solution of the relaxation at their steps — if a constraint were not a fact of the world, CP-SAT
+    would call one of them infeasible (one did, before a beam taken and fixed in one step was allowed)."""
+    rng = random.Random(seed)
+    checked = 0
+    for _ in range(30):
+        config = build_config({
+            "hosv": rng.randint(3, 6),
+            "truss": {"triangles": rng.randint(1, 3), "geometry": rng.choice(["warren", "chain"])},
+            "space": {"bay_capacity": rng.randint(2, 3), "jem_distance": rng.randint(1, 3),
+                      "bay_spacing": rng.randint(1, 2)},
+            "iteration": {"deadlock_period": rng.randint(6, 20), "max_steps": 80},
+        })
+        g = model.Geometry.of(config)
+        start = model.initial(g)
+        for _attempt in range(30):
+            steps, moves = upper.playout(g, start, rng, 80, float("inf"))
+            if steps < upper.NEVER:
+                break
+        else:
+            continue
+        states = [start]
+        for joint in moves:
+            states.append(model.step(g, states[-1], joint))
+        assert states[-1].outcome == "complete" and states[-1].t == steps
+        assert relax.check(g, steps, 60, trajectory=states).status == "feasible"
+        checked += 1
+    assert checked >= 5
+
+
+@needs_ortools
+@pytest.mark.parametrize(("data", "optimum"), [
+    ({"hosv": 3, "truss": {"triangles": 1}, **SMALL}, 4),
+    ({"hosv": 3, "truss": {"triangles": 1, "geometry": "chain"}, **SMALL}, 4),
+    ({"hosv": 4, "truss": {"triangles": 1}, **SMALL}, None),
+])
+def test_the_relaxation_bound_never_exceeds_the_brute_force_optimum(data, optimum):
+    """On one triangle the bound is the brute force's optimum itself: infeasible one step short, feasible at it."""
+    g = model.Geometry.of(build_config(data))
+    exact = brute_force(g, 20)
+    if optimum is not None:
+        assert exact == optimum
+    bound, verdicts = relax.lower_bound(g, 1, 40, 60)
+    assert bound <= exact
+    assert bound == exact and verdicts[-1].status == "feasible"
+    assert all(v.status == "infeasible" for v in verdicts[:-1])
+
+
+@needs_ortools
+def test_with_and_without_the_relaxation_the_search_proves_the_same_optimum():
+    """The relaxation only adds a lower bound: A* alone (its own heuristic, no incumbent) and the full
+    solve (relaxation, schedule searches) prove the same optimum on one triangle with the default corridor."""
+    for data in ({"hosv": 3, "truss": {"triangles": 1}}, {"hosv": 3, "truss": {"triangles": 1, "geometry": "chain"}}):
+        g = model.Geometry.of(build_config(data))
+        plain = search.astar(g, None, time.monotonic() + 120)
+        relaxed = search.solve(g, 120)
+        assert plain.exact and relaxed.exact and plain.steps == relaxed.steps == 7
+
+
+@needs_ortools
+def test_ten_hosvs_need_at_least_eleven_steps_on_the_thirteen_beam_truss():
+    """A bound the old heuristic (9) could not reach: nothing completes by 10. The best schedule the
+    heuristic searches find in a few seconds is longer, replays, and is no shorter than the bound."""
+    config = world_config(build_config({"hosv": 10}))
+    g = model.Geometry.of(config)
+    assert search.lower_bound(g, model.initial(g)) == 9
+    assert relax.check(g, 10, 300).status == "infeasible"
+    found = upper.improve(g, model.initial(g), None, time.monotonic() + 10)
+    assert found is not None
+    steps, moves = found
+    assert steps >= 11
+    schedule = search.schedule_of(search.path_of(g, moves), g.hosv)
+    verify(config, schedule, steps)
 
 
 # --- the schedule replays in the simulator --------------------------------------------------------------
