@@ -1,11 +1,15 @@
 """The fewest steps in which N HOSVs can build the truss: an exact search over the joint state.
 
-Two searches over :mod:`truss_des.optimum.model`, the simulator's world restated as a step function:
+Searches over :mod:`truss_des.optimum.model`, the simulator's world restated as a step function, with
+two helpers: :mod:`truss_des.optimum.relax` (a proven lower bound from a CP-SAT flow relaxation) and
+:mod:`truss_des.optimum.upper` (heuristic searches for better schedules). :func:`solve` runs them in turn:
 
-1. **An upper bound first** (:func:`beam_search`): a beam search that lets only HOSVs at a decision
-   point choose (at the JEM, or done at their location) and keeps the ``width`` most promising states
-   of each step. Any complete schedule it finds is feasible, so its steps bound the optimum from above.
-2. **The proof** (:func:`astar`): A* over the full joint action space — every HOSV, every action that
+1. **A lower bound from the relaxation** (when OR-Tools is installed).
+2. **An upper bound**: the coordinated teams of :func:`team_policy`, the beam search :func:`beam_search`
+   (only HOSVs at a decision point choose; the ``width`` states whose team rollouts finish soonest go
+   on), then :func:`truss_des.optimum.upper.improve`. Any complete schedule is feasible, so its steps
+   bound the optimum from above.
+3. **The proof** (:func:`astar`): A* over the full joint action space — every HOSV, every action that
    is not a stay in disguise (:func:`model.options`) — ordered by f = g + h with the admissible
    :func:`lower_bound` as h, pruning every state with f at least the incumbent's steps. States are
    merged by :meth:`model.State.key` (labels and the clock left out: identical HOSVs in the same
@@ -13,7 +17,8 @@ Two searches over :mod:`truss_des.optimum.model`, the simulator's world restated
    fewer steps is reopened. When the open list empties, the incumbent is optimal; when a complete
    state is popped, it is. If the time limit comes first, the smallest f on the open list is a proven
    lower bound (every optimal path has a state on the open list with g on that path and h no larger
-   than its remaining steps), and the result is labelled with both numbers.
+   than its remaining steps), and the result is labelled with both numbers. The printed lower bound
+   is the larger of A*'s and the relaxation's; the bounds meeting is a proof of optimality too.
 
 docs/model.md, *The optimum*, gives the argument in full and what the optimum assumes.
 """
