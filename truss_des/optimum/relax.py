@@ -13,7 +13,8 @@ real world (:mod:`truss_des.optimum.model`) satisfies:
 1. at time 0 every HOSV is empty at the JEM (cell 0); between two times an HOSV moves at most one cell;
 2. an empty HOSV becomes a carrying one only at the JEM (``BRING_BEAM`` takes from the stock at cell 0,
    then moves at most one cell); a carrying one becomes empty only by arriving at the JEM (a returner
-   puts its beam back, cells 0-1 before) or when its beam is fixed — and then it is at that beam's cell;
+   puts its beam back, cells 0-1 before) or when its beam is fixed — and then it is at that beam's cell,
+   possibly in the very step it took the beam, when a beam cell is next to the JEM;
 3. the JEM's stock never goes negative: pick-ups minus beams put back is at most the beam count;
 4. a bay never holds more than its capacity at any time (``World``'s slots are taken before a move and
    given back after it, so the count at every integer time is within the capacity);
