@@ -91,8 +91,9 @@ def check(g: Geometry, horizon: int, time_limit: float, workers: int = 2,
                 for t in range(T) for c in range(cells) for d in moves if 0 <= c + d < cells}
 
     fe, fl = flows("e"), flows("l")  # empty / carrying HOSVs going from c at t to c+d at t+1, staying so
-    pick = {(t, d): m.NewIntVar(0, n, f"p{t}_{d}") for t in range(T) for d in (0, 1) if d < cells}  # empty 0 -> carrying d
-    back = {(t, c): m.NewIntVar(0, n, f"r{t}_{c}") for t in range(T) for c in (0, 1) if c < cells}  # carrying c -> empty 0
+    # taking a beam: empty at 0 at t -> carrying at d at t+1; putting one back: carrying at c -> empty at 0
+    pick = {(t, d): m.NewIntVar(0, n, f"p{t}_{d}") for t in range(T) for d in (0, 1) if d < cells}
+    back = {(t, c): m.NewIntVar(0, n, f"r{t}_{c}") for t in range(T) for c in (0, 1) if c < cells}
     # unloading at a fixing: carrying at c' at t -> empty at c at t+1, |c - c'| <= 1
     beam_cells = sorted(set(g.beam_cell))
     unload = {(t, c, d): m.NewIntVar(0, n, f"u{t}_{c}_{d}")
