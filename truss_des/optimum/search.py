@@ -1,11 +1,15 @@
 """The fewest steps in which N HOSVs can build the truss: an exact search over the joint state.
 
-Two searches over :mod:`truss_des.optimum.model`, the simulator's world restated as a step function:
+Searches over :mod:`truss_des.optimum.model`, the simulator's world restated as a step function, with
+two helpers: :mod:`truss_des.optimum.relax` (a proven lower bound from a CP-SAT flow relaxation) and
+:mod:`truss_des.optimum.upper` (heuristic searches for better schedules). :func:`solve` runs them in turn:
 
-1. **An upper bound first** (:func:`beam_search`): a beam search that lets only HOSVs at a decision
-   point choose (at the JEM, or done at their location) and keeps the ``width`` most promising states
-   of each step. Any complete schedule it finds is feasible, so its steps bound the optimum from above.
-2. **The proof** (:func:`astar`): A* over the full joint action space — every HOSV, every action that
+1. **A lower bound from the relaxation** (when OR-Tools is installed).
+2. **An upper bound**: the coordinated teams of :func:`team_policy`, the beam search :func:`beam_search`
+   (only HOSVs at a decision point choose; the ``width`` states whose team rollouts finish soonest go
+   on), then :func:`truss_des.optimum.upper.improve`. Any complete schedule is feasible, so its steps
+   bound the optimum from above.
+3. **The proof** (:func:`astar`): A* over the full joint action space — every HOSV, every action that
    is not a stay in disguise (:func:`model.options`) — ordered by f = g + h with the admissible
    :func:`lower_bound` as h, pruning every state with f at least the incumbent's steps. States are
    merged by :meth:`model.State.key` (labels and the clock left out: identical HOSVs in the same
@@ -13,7 +17,8 @@ Two searches over :mod:`truss_des.optimum.model`, the simulator's world restated
    fewer steps is reopened. When the open list empties, the incumbent is optimal; when a complete
    state is popped, it is. If the time limit comes first, the smallest f on the open list is a proven
    lower bound (every optimal path has a state on the open list with g on that path and h no larger
-   than its remaining steps), and the result is labelled with both numbers.
+   than its remaining steps), and the result is labelled with both numbers. The printed lower bound
+   is the larger of A*'s and the relaxation's; the bounds meeting is a proof of optimality too.
 
 docs/model.md, *The optimum*, gives the argument in full and what the optimum assumes.
 """
@@ -415,20 +420,56 @@ def astar(g: Geometry, incumbent: Node | None, deadline: float) -> SearchResult:
     return SearchResult(steps, min(min(entry[0] for entry in open_list), bound), False, schedule, expanded)
 
 
-def solve(g: Geometry, time_limit: float, width: int = 8) -> SearchResult:
-    """The optimum within ``time_limit`` seconds: exact, or a proven lower bound and the best schedule found."""
+def path_of(g: Geometry, moves: list[tuple[int, ...]]) -> Node:
+    """The node reached by playing the joint actions ``moves`` from the start (a schedule found elsewhere)."""
+    node = Node(model.initial(g), None, None)
+    for joint in moves:
+        node = Node(model.step(g, node.state, joint), node, joint)
+    return node
+
+
+def solve(g: Geometry, time_limit: float, width: int = 8, relaxation: bool = True) -> SearchResult:
+    """The optimum within ``time_limit`` seconds: exact, or a proven lower bound and the best schedule found.
+
+    In order, each phase stopping early once the bounds meet: the flow relaxation's lower bound
+    (:mod:`truss_des.optimum.relax`, up to 40 % of the time, when OR-Tools is installed and
+    ``relaxation``); the coordinated teams and the beam search; the nested Monte-Carlo search of
+    :mod:`truss_des.optimum.upper` (up to 85 % of the time in all); A* with the rest. The lower bound
+    printed is the larger of the relaxation's and A*'s, both proven.
+    """
+    from truss_des.optimum import relax, upper
+
     began = time.monotonic()
     deadline = began + time_limit
+    notes: list[str] = []
+    start_bound = lower_bound(g, model.initial(g))
+    proven = start_bound
+    if relaxation and relax.available() and g.hosv >= 3:  # fewer never connect a vertex (docs/model.md)
+        proven, verdicts = relax.lower_bound(g, start_bound, g.max_steps, 0.4 * time_limit)
+        notes.append("relaxation: " + ", ".join(f"T={v.horizon} {v.status} ({v.seconds:.1f} s)" for v in verdicts))
     incumbent = best_team(g, deadline)
     team = best_team_parameters(g)
-    for beam_width in (width, 4 * width):  # a wider second pass while half the time is left
-        if time.monotonic() > began + time_limit / 4:
+    for beam_width in (width, 4 * width):  # a wider second pass while time is left
+        if time.monotonic() > began + 0.45 * time_limit or (incumbent is not None and incumbent.state.t <= proven):
             break
-        found = beam_search(g, beam_width, began + time_limit / 2, team)
+        found = beam_search(g, beam_width, began + 0.5 * time_limit, team)
         if found is not None and (incumbent is None or found.state.t < incumbent.state.t):
             incumbent = found
-        if incumbent is not None and incumbent.state.t <= lower_bound(g, model.initial(g)):
-            break  # it meets the lower bound of the start: optimal already
-    result = astar(g, incumbent, deadline)
+    if incumbent is None or incumbent.state.t > proven:
+        better = upper.improve(g, model.initial(g), incumbent.state.t if incumbent is not None else None,
+                               began + 0.85 * time_limit, floor=proven)
+        if better is not None:
+            node = path_of(g, better[1])
+            if node.state.outcome == "complete" and (incumbent is None or node.state.t < incumbent.state.t):
+                incumbent = node
+    if incumbent is not None and incumbent.state.t <= proven:  # it meets a proven lower bound: optimal
+        result = SearchResult(incumbent.state.t, incumbent.state.t, True, schedule_of(incumbent, g.hosv))
+    else:
+        result = astar(g, incumbent, deadline)
+        if not result.exact and proven > result.lower_bound:
+            result.lower_bound = proven
+            if result.steps is not None and result.steps <= proven:
+                result.lower_bound, result.exact = result.steps, True
+    result.notes = notes
     result.seconds = time.monotonic() - began
     return result
