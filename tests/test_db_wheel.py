@@ -16,6 +16,7 @@ import subprocess
 import sys
 import sysconfig
 import venv
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -45,6 +46,14 @@ def test_wheel_installed_in_a_fresh_venv_runs_db_upgrade(tmp_path):
             shutil.copy(path, source / name)
     _run(sys.executable, "-m", "build", "--wheel", "--outdir", str(tmp_path / "dist"), str(source), cwd=tmp_path)
     wheel = next((tmp_path / "dist").glob("truss_des-*.whl"))
+    with zipfile.ZipFile(wheel) as archive:  # every package of the tree is in the wheel, with all its modules
+        shipped = set(archive.namelist())
+    for folder, package in (("truss_des", "truss_des"), ("cli", "truss_des/cli"), ("migrations", "truss_des/migrations")):
+        for module in (ROOT / folder).rglob("*.py"):
+            if "__pycache__" in module.parts or not (module.parent / "__init__.py").exists():
+                continue
+            name = f"{package}/{module.relative_to(ROOT / folder).as_posix()}"
+            assert name in shipped, f"{name} is not in the wheel: add its package to [tool.setuptools] packages"
 
     env_dir = tmp_path / "venv"
     venv.EnvBuilder(with_pip=False).create(env_dir)
