@@ -33,7 +33,10 @@ decoder is SQL only, so the schema needs nothing but the database to be read.
 
 from __future__ import annotations
 
+import struct
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from itertools import chain, repeat
 
 import numpy as np
@@ -112,11 +115,48 @@ class RunValues:
     deltas: Dictionary = field(default_factory=Dictionary)
 
 
+class CompactRows(Sequence):
+    """The ``fired_compact`` rows of one batch, held as one ``(rows, 6)`` array of Python objects (ints and
+    None) in :data:`COMPACT_COLUMNS` order; a sequence of row tuples to anyone who reads it.
+
+    Why an array: the writer sends rows to the database as multi-row statements, whose parameters are the
+    values of ``k`` rows in one flat list, and :meth:`statements` cuts those straight out of the array
+    (a reshape). Zipping ~100 000 tuples and flattening them again cost the writer more than encoding."""
+
+    def __init__(self, table: np.ndarray) -> None:
+        self.table = table
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [tuple(row) for row in self.table[index].tolist()]
+        return tuple(self.table[index].tolist())
+
+    def __iter__(self) -> Iterator[tuple]:
+        return map(tuple, self.table.tolist())
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    def __repr__(self) -> str:
+        return f"CompactRows({list(self)!r})"
+
+    def statements(self, rows_per_statement: int) -> tuple[list[list], list[list]]:
+        """The parameters of the multi-row statements (``rows_per_statement`` rows each, flat), and of the
+        single-row statements of the rows left over."""
+        k = max(1, rows_per_statement)
+        whole = len(self.table) - len(self.table) % k if k > 1 else 0
+        width = self.table.shape[1]
+        return self.table[:whole].reshape(-1, k * width).tolist(), self.table[whole:].tolist()
+
+
 @dataclass
 class Encoded:
     """One batch of fired rules as rows of the compact tables."""
 
-    compact: list[tuple]
+    compact: Sequence[tuple]  # a CompactRows from encode()
     wide: list[tuple]
     strengths: list[tuple]
     deltas: list[tuple]
@@ -142,7 +182,15 @@ def _rules(columns: list[tuple], count: int) -> np.ndarray:
 
 
 def _floats(columns: list[tuple], count: int) -> np.ndarray:
-    return np.fromiter(chain.from_iterable(columns), dtype=np.float64, count=count)
+    """Columns of Python floats as one float64 array, bit for bit: each tuple packed as C doubles by a
+    ``struct`` made once per length, about a third faster than ``np.fromiter`` over the chained values."""
+    packed = b"".join([_packer(len(column))(*column) for column in columns])
+    return np.frombuffer(packed, dtype=np.float64)
+
+
+@lru_cache(maxsize=1024)
+def _packer(length: int):
+    return struct.Struct(f"={length}d").pack
 
 
 def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: RunValues) -> Encoded:
@@ -195,11 +243,15 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
     paired = pair[first]
     partner = np.minimum(first + 1, n - 1)
     code1 = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
-    code2, before2 = code[partner].tolist(), before_id[partner].tolist()
-    for k in np.flatnonzero(~paired).tolist():  # one row in ~40 holds a single firing
-        code2[k] = before2[k] = None
-    compact = list(zip([run_id] * len(first), iteration[first].tolist(), code1.tolist(),
-                       before_id[first].tolist(), code2, before2))
+    table = np.empty((len(first), len(COMPACT_COLUMNS)), dtype=object)  # int64 -> object: Python ints
+    table[:, 0] = int(run_id)
+    table[:, 1] = iteration[first]
+    table[:, 2] = code1
+    table[:, 3] = before_id[first]
+    table[:, 4] = code[partner]
+    table[:, 5] = before_id[partner]
+    table[~paired, 4:] = None  # one row in ~40 holds a single firing
+    compact = CompactRows(table)
 
     wide: list[tuple] = []
     if not fits.all():

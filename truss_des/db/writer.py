@@ -256,15 +256,19 @@ def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], ro
     width = len(columns)
     one = "(" + ", ".join([mark] * width) + ")"
     head = f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
+    k = max(1, rows_per_statement)
+    if isinstance(rows, compact.CompactRows):  # the parameters cut straight from its array
+        flat, rest = rows.statements(k)
+    else:
+        whole = len(rows) - len(rows) % k if k > 1 else 0
+        flat = [tuple(chain.from_iterable(rows[i:i + k])) for i in range(0, whole, k)]
+        rest = rows[whole:]
     cursor = connection.connection.cursor()
     try:
-        k = max(1, rows_per_statement)
-        whole = len(rows) - len(rows) % k if k > 1 else 0
-        if whole:
-            flat = [tuple(chain.from_iterable(rows[i:i + k])) for i in range(0, whole, k)]
+        if flat:
             cursor.executemany(head + ", ".join([one] * k), flat)
-        if whole < len(rows):
-            cursor.executemany(head + one, rows[whole:])
+        if rest:
+            cursor.executemany(head + one, rest)
     finally:
         cursor.close()
 
