@@ -3,9 +3,10 @@
 Prints, for the issue's targets:
 
 1. rows/s of the project's trace writer (records -> compact rows -> executemany, in its transaction)
-   versus raw ``sqlite3`` ``executemany`` of the same compact rows (``fired_compact`` and the run's
-   dictionaries, :mod:`truss_des.db.compact`), already built, into the same schema, in the same process
-   (target: writer >= 80% of raw); both rates count fired rules (a compact row holds up to two);
+   versus raw ``sqlite3`` ``executemany`` of the same rows (the iteration, deadlock and wait rows, and the
+   compact rows: ``fired_compact`` and the run's dictionaries, :mod:`truss_des.db.compact`), already built
+   as plain tuples, into the same schema, with the same PRAGMAs and ``BEGIN IMMEDIATE``, in the same
+   process (target: writer >= 80% of raw); both rates count fired rules (a compact row holds up to two);
 2. bytes per fired-rule row on disk (the compact tables' pages, and the whole file);
 3. wall time of a default learning run with the trace stored versus not stored (target: <= 20%), with
    the in-process writer and with the background writer process (``open_store(..., background=True)``,
@@ -33,7 +34,7 @@ from pathlib import Path
 from truss_des.config import build_config
 from truss_des.db.store import open_store
 from truss_des.db import compact
-from truss_des.db.writer import ITERATION_COLUMNS, iteration_row
+from truss_des.db.writer import DEADLOCK_COLUMNS, ITERATION_COLUMNS, WAIT_COLUMNS, deadlock_rows, iteration_row
 from truss_des.runner import execute
 from truss_des.sim.learner import learn
 
@@ -66,6 +67,9 @@ def raw_rate(records, directory: Path, tag: str) -> float:
     path = directory / f"raw-{tag}.db"
     fresh_store(directory, path.name).close()  # same schema, pragmas and journal mode
     iterations = [iteration_row(1, r) for r in records]
+    deadlocks = [deadlock_rows(1, r) for r in records]  # the writer stores these too: so must raw
+    heads = [row for head, _ in deadlocks for row in head]
+    waits = [row for _, wait in deadlocks for row in wait]
     encoded = compact_rows(1, records)
     connection = sqlite3.connect(path, isolation_level=None)
     connection.execute("PRAGMA synchronous = NORMAL")
@@ -79,6 +83,10 @@ def raw_rate(records, directory: Path, tag: str) -> float:
     connection.executemany(f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
                            f"({', '.join('?' * len(ITERATION_COLUMNS))})", iterations)
     insert_compact(connection, encoded)
+    for table, columns, rows in (("deadlocks", DEADLOCK_COLUMNS, heads), ("deadlock_waits", WAIT_COLUMNS, waits)):
+        if rows:
+            connection.executemany(f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
+                                   f"({', '.join('?' * len(columns))})", rows)
     connection.execute("COMMIT")
     elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
     connection.close()
@@ -87,8 +95,10 @@ def raw_rate(records, directory: Path, tag: str) -> float:
 
 
 def compact_rows(run_id: int, records) -> compact.Encoded:
-    """The run's fired rules as the writer would store them (built once, outside any timing)."""
-    return compact.encode(run_id, [(r.number, r.fired_columns) for r in records], compact.RunValues())
+    """The run's fired rules as the writer would store them (built once, outside any timing), each row a
+    plain tuple (the encoder's rows are an array it cuts statements from: not what raw executemany is given)."""
+    encoded = compact.encode(run_id, [(r.number, r.fired_columns) for r in records], compact.RunValues())
+    return compact.Encoded(list(encoded.compact), encoded.wide, encoded.strengths, encoded.deltas)
 
 
 def insert_compact(connection, encoded: compact.Encoded) -> None:
