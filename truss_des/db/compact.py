@@ -221,12 +221,12 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
     kind[after_bits == _ZERO_BITS] = AFTER_ZERO
     gap = time - (order - 1)
 
-    fits = ((kind >= 0) & (delta_id < (1 << DELTA_BITS)) & (rule >= 0) & (rule < (1 << RULE_BITS))
-            & (position >= 0) & (position < (1 << POSITION_BITS)) & (action >= 0) & (action < 4)
-            & (previous >= 0) & (previous < 4) & (location >= 0) & (location < 4)
-            & ((beams == 0) | (beams == 1)) & ((connected == 0) | (connected == 1))
-            & ((performed == 0) | (performed == 1)) & (np.abs(gap) < GAP_LIMIT)
-            & (hosv >= 0) & (hosv < (1 << HOSV_BITS)) & (order >= 0) & (order < (1 << ORDER_BITS)))
+    # every field in [0, 2**bits): shifted right by its bits it is 0 (a negative one stays negative), so one
+    # OR of the shifted fields tests them all at once
+    outside = (((previous | location | action) >> 2) | ((beams | connected | performed) >> 1)
+               | (position >> POSITION_BITS) | (rule >> RULE_BITS) | (hosv >> HOSV_BITS) | (order >> ORDER_BITS)
+               | (delta_id >> DELTA_BITS))
+    fits = (outside == 0) & (kind >= 0) & (np.abs(gap) < GAP_LIMIT)
     code = ((gap << GAP_SHIFT) | (previous << PREVIOUS_SHIFT) | (location << LOCATION_SHIFT)
             | (beams << BEAMS_SHIFT) | (connected << CONNECTED_SHIFT) | (action << ACTION_SHIFT)
             | (performed << PERFORMED_SHIFT) | (position << POSITION_SHIFT) | (rule << RULE_SHIFT)

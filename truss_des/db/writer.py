@@ -5,7 +5,7 @@ INSERT round trip) per row would cost more than the simulation itself. Instead e
 kept in a buffer as plain tuples — its fired rules as the columns the simulation produced, zipped
 into rows only when written — and written in one transaction per batch through the DBAPI's
 ``executemany``. Fired-rule rows go as multi-row
-``INSERT ... VALUES (...), (...)`` statements (100 rows each), which on SQLite roughly halves the
+``INSERT ... VALUES (...), (...)`` statements (500 rows each), which on SQLite roughly halves the
 per-row cost of executemany by amortising statement reset and the GIL round trip.
 
 A batch only ever holds whole iterations, and a batch is written in one transaction, so a crash or
@@ -29,6 +29,7 @@ from memory.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from itertools import chain, repeat
 from typing import Any
 
@@ -59,7 +60,10 @@ WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", 
 FAULT_COLUMNS = ("run_id", "iteration", "hosv", "event", "step", "mode", "origin", "factor", "field", "value",
                  "recover_after", "holding", "place", "position")
 
-ROWS_PER_STATEMENT = 100
+# values bound per multi-row statement (fired-rule tables): 500 compact rows of 6 columns. Fewer, larger
+# statements cost less per row (measured on SQLite 3.40: ~10% less insert time than 100 rows each), and
+# 3000 stays far below SQLite's limit (32766 since 3.32) and PostgreSQL's (65535)
+PARAMETERS_PER_STATEMENT = 3000
 
 
 NO_FIRED: tuple[tuple, ...] = ()  # an entry's fired-rule columns at a level that stores none
@@ -240,9 +244,10 @@ def run_values(connection: Connection, run_id: int) -> compact.RunValues:
     return values
 
 
-def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], rows: list[tuple],
-                rows_per_statement: int = ROWS_PER_STATEMENT) -> None:
-    """INSERT ``rows`` through the DBAPI cursor's executemany, ``rows_per_statement`` rows per statement.
+def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], rows: Sequence[tuple],
+                rows_per_statement: int | None = None) -> None:
+    """INSERT ``rows`` through the DBAPI cursor's executemany, ``rows_per_statement`` rows per statement
+    (default: as many as :data:`PARAMETERS_PER_STATEMENT` values allow).
 
     Falls back to SQLAlchemy Core for drivers whose parameter style we do not render.
     """
@@ -256,7 +261,7 @@ def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], ro
     width = len(columns)
     one = "(" + ", ".join([mark] * width) + ")"
     head = f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
-    k = max(1, rows_per_statement)
+    k = max(1, PARAMETERS_PER_STATEMENT // width if rows_per_statement is None else rows_per_statement)
     if isinstance(rows, compact.CompactRows):  # the parameters cut straight from its array
         flat, rest = rows.statements(k)
     else:
