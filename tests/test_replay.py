@@ -203,6 +203,26 @@ def test_a_single_iteration_and_the_last_one(tmp_path):
     assert _count(f"sqlite:///{lower}", "SELECT count(*) FROM fired_rules WHERE iteration <> 7") == 0
 
 
+def test_the_trace_level_becomes_full_when_the_last_lacking_iterations_are_replayed_in_another_range(tmp_path):
+    """The replay's transaction looks up only the iterations that lacked their fired rules when it read the run
+    (replayed.lacking_trace): a range that leaves some lacking keeps the level, the range that fills them sets it."""
+    from truss_des.db.replayed import lacking_trace
+
+    lower = tmp_path / "lower.db"
+    _store(str(lower), SMALL, "iterations")
+    level = "SELECT count(*) FROM runs WHERE id = 1 AND trace_level = 'full'"
+    assert replay_run(str(lower), 1, (1, 9)).trace_level == "iterations"
+    assert _count(f"sqlite:///{lower}", level) == 0
+    engine = create_engine(f"sqlite:///{lower}")
+    try:
+        with engine.connect() as connection:
+            assert lacking_trace(connection, 1, list(range(1, 16))) == list(range(10, 16))
+    finally:
+        engine.dispose()
+    assert replay_run(str(lower), 1, (10, 15)).trace_level == "full"
+    assert _count(f"sqlite:///{lower}", level) == 1
+
+
 # -- refusals ----------------------------------------------------------------------------------------
 
 def test_a_run_whose_stored_steps_differ_is_refused_with_exit_3_and_nothing_written(tmp_path):

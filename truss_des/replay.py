@@ -77,6 +77,10 @@ REPLAYABLE = ("complete", "interrupted", "failed")
 # fired rules per batch handed to the writer (as the background writer of `truss-des run` batches them)
 BATCH_ROWS = 10_000
 
+# the iteration row's columns a replay compares: all but the SimPy event count (kept only by counting runs)
+_COMPARED = [k for k, name in enumerate(ITERATION_COLUMNS) if name != "simpy_events"]
+_COMPARED_NAMES = [ITERATION_COLUMNS[k] for k in _COMPARED]
+
 FiredRow = namedtuple("FiredRow", FIRED_COLUMNS)
 DeadlockRow = namedtuple("DeadlockRow", DEADLOCK_COLUMNS)
 WaitRow = namedtuple("WaitRow", WAIT_COLUMNS)
@@ -184,9 +188,8 @@ def iteration_differences(trace: StoredTrace, record: IterationRecord, run_id: i
     stored = trace.iterations.get(number)
     if stored is None:
         return Difference(number, "iteration row", None, "an iteration")
-    keep = [k for k, name in enumerate(ITERATION_COLUMNS) if name != "simpy_events"]
-    found = first_difference([ITERATION_COLUMNS[k] for k in keep], [stored[k] for k in keep],
-                             [iteration_row(run_id, record)[k] for k in keep])
+    replayed = iteration_row(run_id, record)
+    found = first_difference(_COMPARED_NAMES, [stored[k] for k in _COMPARED], [replayed[k] for k in _COMPARED])
     if found is not None:
         return Difference(number, *found)
     head = trace.deadlocks.get(number)
@@ -377,21 +380,27 @@ def replay_run(target: Target, run_id: int, iterations: tuple[int, int] | None =
     if not todo:
         return ReplayResult(run_id, first, last, (), skipped, 0, 0, 0, stored_level(run.trace_level))
     # no write check up front: Database.connect's would switch a SQLite file to WAL, a change even on refusal
-    records = _checked(run, trace, todo, progress, stop)
+    lacking = sorted(set(missing) - set(todo))  # all finish_replay must look up: the others have their rules
     writer = _start_writer(database) if background else None
+    records = _checked(run, trace, todo, progress, stop, None if writer is None else writer.pump)
     if writer is None:
-        fired, heads = _write(database, run, todo, records, trace.deadlocks, progress)
+        fired, heads = _write(database, run, todo, records, trace.deadlocks, progress, lacking)
     else:
-        fired, heads = _write_behind(writer, run, todo, records, trace.deadlocks)
+        fired, heads = _write_behind(writer, run, todo, records, trace.deadlocks, lacking)
     # what finish_replay decided in the transaction: full once no iteration lacks its fired rules
     level = TraceLevel.FULL.value if set(missing) <= set(todo) else stored_level(run.trace_level)
     return ReplayResult(run_id, first, last, tuple(todo), skipped, todo[-1], fired, heads, level)
 
 
 def _checked(run: StoredRun, trace: StoredTrace, todo: list[int], progress: Progress | None,
-             stop: Any) -> Iterator[list]:
+             stop: Any, pump: Callable[[], None] | None = None) -> Iterator[list]:
     """The re-simulation up to the last iteration of ``todo``, as batches of writer entries (what ``--trace
-    full`` stores of each record) of the iterations in ``todo``; every simulated iteration checked first."""
+    full`` stores of each record) of the iterations in ``todo``; every simulated iteration checked first.
+
+    ``pump`` is called after each iteration: a background writer's way to move on the bytes of a batch
+    its socket did not take at once (a batch is ~10x a socket's buffer: moved only at the next batch, the
+    writer was a batch behind the simulation and the replay waited for it at the end, as
+    :meth:`truss_des.db.store.RunStore.add_iteration` pumps for a run)."""
     wanted, needed = set(todo), todo[-1]
     buffer = TraceWriter(trace=TraceLevel.FULL.value)
     rows = 0
@@ -401,6 +410,8 @@ def _checked(run: StoredRun, trace: StoredTrace, todo: list[int], progress: Prog
             rows += record.fired_count
         if progress is not None:
             progress("simulating", record.number, needed)
+        if pump is not None:
+            pump()
         if rows >= BATCH_ROWS or (record.number == needed and buffer.pending):
             yield buffer.entries()
             buffer.written()
@@ -419,7 +430,8 @@ def _start_writer(database: Database):
         return None
 
 
-def _write_behind(writer, run: StoredRun, todo: list[int], batches: Iterator[list], already: dict) -> tuple[int, int]:
+def _write_behind(writer, run: StoredRun, todo: list[int], batches: Iterator[list], already: dict,
+                  lacking: list[int]) -> tuple[int, int]:
     """Hand each checked batch to the background writer while the simulation goes on; commit at the end."""
     fired = heads = 0
     try:
@@ -428,7 +440,7 @@ def _write_behind(writer, run: StoredRun, todo: list[int], batches: Iterator[lis
             writer.submit(entries)
             fired += sum(len(entry[1][0]) for entry in entries if entry[1])
             heads += sum(len(entry[2]) for entry in entries if entry[0][1] not in already)
-        writer.call(finish_replay, run.id)
+        writer.call(finish_replay, run.id, lacking)
         writer.commit()
     finally:
         failure = writer.close()
@@ -438,10 +450,10 @@ def _write_behind(writer, run: StoredRun, todo: list[int], batches: Iterator[lis
 
 
 def _write(database: Database, run: StoredRun, todo: list[int], batches: Iterator[list], already: dict,
-           progress: Progress | None) -> tuple[int, int]:
+           progress: Progress | None, lacking: list[int]) -> tuple[int, int]:
     """In this process: the checked batches, kept until the last one is checked, then written in one transaction."""
     entries = [entry for batch in batches for entry in batch]
-    fired = write_replayed(database, run.id, todo, entries, progress)
+    fired = write_replayed(database, run.id, todo, entries, progress, lacking)
     return fired, sum(len(entry[2]) for entry in entries if entry[0][1] not in already)
 
 

@@ -12,7 +12,7 @@ from collections import namedtuple
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from sqlalchemy import Connection, delete, func, select, update
+from sqlalchemy import Connection, bindparam, delete, func, select, update
 
 from truss_des.db.database import Database
 from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
@@ -125,11 +125,28 @@ def iterations_without_trace(conn: Connection, run_id: int) -> list[int]:
                                                         ~stored.exists()).order_by(its.c.number)))
 
 
-def finish_replay(conn: Connection, run_id: int) -> None:
+def lacking_trace(conn: Connection, run_id: int, numbers: list[int]) -> list[int]:
+    """Which of the iterations ``numbers`` have no fired rules stored, one indexed look-up each.
+
+    Why not one query: the view ``fired_rules`` is a UNION ALL, into which SQLite pushes a constant
+    ``run_id``/``iteration`` filter (the key of its tables) but neither a correlated one nor a GROUP BY,
+    which then decode every stored firing — 0.7 s for a 1000-iteration run, against ~20 ms for a
+    thousand look-ups."""
+    fired = FiredRule.__table__
+    one = (select(fired.c.iteration).where(fired.c.run_id == bindparam("run"), fired.c.iteration == bindparam("number"))
+           .limit(1))
+    return [number for number in numbers if conn.execute(one, {"run": run_id, "number": number}).first() is None]
+
+
+def finish_replay(conn: Connection, run_id: int, lacking: list[int] | None = None) -> None:
     """In the replay's transaction, last: once every iteration of the run has its fired rules, its
-    ``trace_level`` becomes ``full`` — it then holds exactly what a run stored in full holds."""
+    ``trace_level`` becomes ``full`` — it then holds exactly what a run stored in full holds.
+
+    ``lacking``: the iterations outside the replay that had no fired rules when it read the run (None: not
+    known, every iteration is looked at). Only they can lack them still — stored fired rules are never
+    removed from a finished run, and the replay wrote its own — so only they are looked up, under the lock."""
     runs = Run.__table__
-    if not iterations_without_trace(conn, run_id):
+    if not (iterations_without_trace(conn, run_id) if lacking is None else lacking_trace(conn, run_id, lacking)):
         conn.execute(update(runs).where(runs.c.id == run_id, runs.c.trace_level.is_distinct_from(
             TraceLevel.FULL.value)).values(trace_level=TraceLevel.FULL.value))
 
@@ -142,10 +159,10 @@ def check_writable(database: Database) -> None:
 
 
 def write_replayed(database: Database, run_id: int, todo: list[int], entries: list,
-                   progress: Callable[[str, int, int], None] | None = None) -> int:
+                   progress: Callable[[str, int, int], None] | None = None, lacking: list[int] | None = None) -> int:
     """The in-process form of the replay's transaction: :func:`prepare_replay`, the entries through
     :func:`write_entries` (a hundred iterations at a time, reported to ``progress``), :func:`finish_replay`,
-    committed together. Returns the fired-rule rows written."""
+    committed together (``lacking``: as :func:`finish_replay` takes it). Returns the fired-rule rows written."""
     fired = 0
     with database.connect(doing="storing the replayed trace in") as conn, conn.begin():
         prepare_replay(conn, run_id, todo)
@@ -153,5 +170,5 @@ def write_replayed(database: Database, run_id: int, todo: list[int], entries: li
             fired += write_entries(conn, entries[start:start + 100])
             if progress is not None:
                 progress("writing", min(start + 100, len(entries)), len(entries))
-        finish_replay(conn, run_id)
+        finish_replay(conn, run_id, lacking)
     return fired
