@@ -18,7 +18,8 @@ Prints, for the issue's targets:
    copying the measured run's rows under new run ids — said so in the output.
 
 Run: ``python benchmarks/bench_storage.py`` (``--rows N`` changes the size of the big database,
-``--repeat K`` the number of timed repetitions; the best is reported).
+``--repeat K`` the number of timed repetitions; the best is reported, and for 1. each repetition's
+ratio with their median: on a loaded machine the pairs say more than the bests).
 """
 
 from __future__ import annotations
@@ -223,7 +224,10 @@ def main() -> None:
         print(f"trace writer        : {best_ours:12,.0f} rows/s  (records -> rows -> multi-row executemany, {rows:,} rows)")
         print(f"raw sqlite3         : {best_raw:12,.0f} rows/s  (executemany of the pre-built compact rows, "
               "same schema)")
-        print(f"writer / raw        : {best_ours / best_raw:12.0%}      (target >= 80%; by CPU time "
+        pairs = sorted(o / r for o, r in zip(ours, raws))  # each repetition's writer and raw saw the same machine
+        print(f"writer / raw        : {best_ours / best_raw:12.0%}      best against best; per repetition "
+              f"{', '.join(f'{x:.0%}' for x in pairs)}, median {statistics.median(pairs):.0%}")
+        print(f"                                  (target >= 80%; by CPU time "
               f"{max(CPU_RATES['writer']) / max(CPU_RATES['raw']):.0%}: writer {max(CPU_RATES['writer']):,.0f}, raw "
               f"{max(CPU_RATES['raw']):,.0f} rows per CPU second)  [load {' / '.join(f'{x:.1f}' for x in os.getloadavg())}]")
         print(f"bytes per fired row : {bytes_per_row(path):12.1f}      (fired_compact, fired_rules_wide and "
