@@ -121,7 +121,8 @@ class CompactRows(Sequence):
 
     Why an array: the writer sends rows to the database as multi-row statements, whose parameters are the
     values of ``k`` rows in one flat list, and :meth:`statements` cuts those straight out of the array
-    (a reshape). Zipping ~100 000 tuples and flattening them again cost the writer more than encoding."""
+    (a reshape). Zipping the default run's ~100 000 rows into tuples and flattening them again took
+    ~45 ms of CPU, the array and its reshape ~15 ms."""
 
     def __init__(self, table: np.ndarray) -> None:
         self.table = table
@@ -183,7 +184,7 @@ def _rules(columns: list[tuple], count: int) -> np.ndarray:
 
 def _floats(columns: list[tuple], count: int) -> np.ndarray:
     """Columns of Python floats as one float64 array, bit for bit: each tuple packed as C doubles by a
-    ``struct`` made once per length, about a third faster than ``np.fromiter`` over the chained values."""
+    ``struct`` made once per length, about a quarter faster than ``np.fromiter`` over the chained values."""
     packed = b"".join([_packer(len(column))(*column) for column in columns])
     return np.frombuffer(packed, dtype=np.float64)
 
