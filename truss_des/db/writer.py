@@ -198,7 +198,7 @@ def write_entries(connection: Connection,
     heads = list(chain.from_iterable(entry[2] for entry in entries))
     waits = list(chain.from_iterable(entry[3] for entry in entries))
     faults = list(chain.from_iterable(entry[4] for entry in entries if len(entry) > 4))
-    bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations, rows_per_statement=1)
+    bulk_insert(connection, Iteration.__tablename__, ITERATION_COLUMNS, iterations)
     fired = 0
     for run_id, blocks in _fired_by_run(entries).items():
         encoded = compact.encode(run_id, blocks, run_values(connection, run_id))
@@ -207,9 +207,9 @@ def write_entries(connection: Connection,
         bulk_insert(connection, FiredCompact.__tablename__, compact.COMPACT_COLUMNS, encoded.compact)
         bulk_insert(connection, FiredRuleWide.__tablename__, FIRED_COLUMNS, encoded.wide)
         fired += sum(len(columns[0]) for _, columns in blocks)
-    bulk_insert(connection, Deadlock.__tablename__, DEADLOCK_COLUMNS, heads, rows_per_statement=1)
-    bulk_insert(connection, DeadlockWait.__tablename__, WAIT_COLUMNS, waits, rows_per_statement=1)
-    bulk_insert(connection, Fault.__tablename__, FAULT_COLUMNS, faults, rows_per_statement=1)
+    bulk_insert(connection, Deadlock.__tablename__, DEADLOCK_COLUMNS, heads)
+    bulk_insert(connection, DeadlockWait.__tablename__, WAIT_COLUMNS, waits)
+    bulk_insert(connection, Fault.__tablename__, FAULT_COLUMNS, faults)
     return fired
 
 
