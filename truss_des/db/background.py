@@ -56,6 +56,7 @@ batches it had not committed as a StoreError.
 from __future__ import annotations
 
 import contextlib
+import os
 import pickle
 import selectors
 import socket
@@ -405,3 +406,9 @@ if __name__ == "__main__":
     ignore_stop_signals()  # the main process decides what an interruption means
     with socket.socket(fileno=int(sys.argv[1])) as channel:
         serve(channel)
+    # its connection is closed and every batch it acknowledged committed: nothing is left for the
+    # interpreter's finalization to do but free memory, which took ~0.12 s of the main process's wait for
+    # this exit at the end of every run and replay
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
