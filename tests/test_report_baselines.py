@@ -92,8 +92,8 @@ def test_a_stored_optimum_is_drawn_on_panel_i_and_divides_the_steps(stored, tmp_
                                                  (3, "chain", 1, 1, "exact", 1), (2, "warren", 6, 3, "exact", 3)])
     result = baselines.write_baselines(db, tmp_path / "out")
     optimum = result.data.optimum
-    assert optimum.to_dict("records") == [{"hosv": 2, "lower": 4.0, "upper": 4.0, "exact": True},
-                                          {"hosv": 3, "lower": 5.0, "upper": 6.0, "exact": False}]
+    assert optimum.to_dict("records") == [{"hosv": 2, "lower": 4.0, "upper": 4.0, "exact": True, "time_limit": 1.0},
+                                          {"hosv": 3, "lower": 5.0, "upper": 6.0, "exact": False, "time_limit": 1.0}]
     summary = result.summary
     for row in summary.itertuples(index=False):
         if pd.isna(row.steps_mean):
@@ -104,6 +104,8 @@ def test_a_stored_optimum_is_drawn_on_panel_i_and_divides_the_steps(stored, tmp_
     assert all(gid in svg for gid in ("optimum-exact-2", "optimum-lower-3", "optimum-upper-3"))
     readme = (tmp_path / "out" / "README.md").read_text()
     assert "optimum not computed" not in readme and "exact for 2 HOSVs, bounds for 3" in readme
+    assert "truss-des optimum --hosv 2 --geometry warren --time-limit 1 --db baselines.db" in readme
+    assert "truss-des optimum --hosv 3 --geometry warren --time-limit 1 --db baselines.db" in readme
 
 
 def test_optimum_bounds_combine_the_rows_of_a_team_size():

@@ -158,7 +158,9 @@ def load_optima(url: Target, geometry: str, triangles: int) -> pd.DataFrame | No
     rows = rows[(rows["geometry"] == geometry) & (rows["triangles"] == triangles)]
     if rows.empty:
         return None
-    return optimum_bounds(rows[list(OPTIMA_COLUMNS)].reset_index(drop=True))
+    bounds = optimum_bounds(rows[list(OPTIMA_COLUMNS)].reset_index(drop=True))
+    limits = rows.groupby("hosv")["time_limit"].max()  # for the README's command that stored each row
+    return bounds.assign(time_limit=[float(limits[h]) for h in bounds["hosv"]])
 
 
 def optimum_bounds(rows: pd.DataFrame) -> pd.DataFrame:
@@ -397,7 +399,25 @@ def optimum_lines(data: BaselinesData, summary: pd.DataFrame) -> list[str]:
         closest = best.loc[best["steps_ratio_max"].idxmin()]
         lines.append(f"Closest to the optimum after learning: {figures.LABELS[closest['method']]} at "
                      f"{int(closest['hosv'])} HOSVs, {closest['steps_ratio_max']:.2f} × the optimum.")
+    bounded = summary[~summary["optimum_exact"] & summary["steps_ratio_max"].notna()]
+    if not bounded.empty:
+        closest = bounded.loc[bounded["steps_ratio_max"].idxmin()]
+        low = closest["steps_ratio_min"]
+        lines.append(f"Closest to the optimum after learning where it is bounded only: "
+                     f"{figures.LABELS[closest['method']]} at {int(closest['hosv'])} HOSVs, "
+                     + (f"{low:.2f}–" if not pd.isna(low) else "at most ")
+                     + f"{closest['steps_ratio_max']:.2f} × the optimum (steps after learning over the best "
+                     "schedule found, and over the proven lower bound).")
     return lines
+
+
+def _optimum_commands(data: BaselinesData) -> list[str]:
+    """The commands that stored the optimum rows this report read (one per team size)."""
+    if data.optimum is None or data.optimum.empty or "time_limit" not in data.optimum:
+        return []
+    geometry = data.base.get("truss.geometry", "warren")
+    return [f"truss-des optimum --hosv {int(r.hosv)} --geometry {geometry} --time-limit {r.time_limit:g} "
+            "--db baselines.db" for r in data.optimum.itertuples(index=False)]
 
 
 def readme_text(data: BaselinesData, summary: pd.DataFrame, comparison: pd.DataFrame, out_name: str) -> str:
@@ -418,6 +438,7 @@ def readme_text(data: BaselinesData, summary: pd.DataFrame, comparison: pd.DataF
                 if data.skipped else "") + ".", "",
              "## How it was made", "", "```sh",
              f"truss-des sweep --config results/{out_name}/configs/{data.sweep_name}.toml --db baselines.db --workers 2",
+             *_optimum_commands(data),
              f"truss-des report --db baselines.db --out results/{out_name} --study baselines",
              "```", "",
              "The database is not committed; the sweep resumes after an interruption (stored runs are reused). "
