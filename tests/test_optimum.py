@@ -20,6 +20,7 @@ from __future__ import annotations
 import itertools
 import json
 import random
+import re
 import time
 
 import pytest
@@ -278,7 +279,8 @@ def test_json_output_has_hosv_steps_bound_and_the_schedule(tmp_path):
     data = json.loads(result.output)
     assert (data["hosv"], data["steps"], data["bound"], data["lower_bound"], data["upper_bound"]) == (4, 4, "exact", 4, 4)
     assert len(data["schedule"]) == 4 and all(len(row) == 4 for row in data["schedule"])
-    assert data["timeline"][0].startswith("t0: H0 takes beam 0")
+    # one optimal schedule of several: whichever it is, the timeline tells it from the first step
+    assert data["timeline"][0].startswith("t0: ") and "takes beam 0" in data["timeline"][0]
     assert not data["reused"]
     again = json.loads(runner.invoke(app, ["optimum", "--hosv", "4", "--set", "truss.triangles=1", "--db", str(db),
                                            "--format", "json"]).output)
@@ -289,7 +291,9 @@ def test_text_output_says_exact_and_shows_the_schedule(tmp_path):
     result = runner.invoke(app, ["optimum", "--hosv", "4", "--set", "truss.triangles=1", "--no-store"])
     assert result.exit_code == 0, result.output
     assert "optimum: 4 steps (exact)" in result.output
-    assert "H3: SBBB" in result.output and "t4: beam 2 placed" in result.output
+    rows = re.findall(r"^  H(\d): ([SBCR]+)$", result.output, flags=re.M)
+    assert [int(h) for h, _ in rows] == [0, 1, 2, 3] and all(len(letters) == 4 for _, letters in rows)
+    assert "t4: beam 2 placed" in result.output
     assert not (tmp_path / "truss-des.db").exists()
 
 

@@ -433,7 +433,8 @@ def solve(g: Geometry, time_limit: float, width: int = 8, relaxation: bool = Tru
 
     In order, each phase stopping early once the bounds meet: the flow relaxation's lower bound
     (:mod:`truss_des.optimum.relax`, up to 40 % of the time, when OR-Tools is installed and
-    ``relaxation``); the coordinated teams and the beam search; the nested Monte-Carlo search of
+    ``relaxation``); the coordinated teams; a short A* (to 10 % of the time: small worlds end here); the
+    beam search; the nested Monte-Carlo search of
     :mod:`truss_des.optimum.upper` (up to 85 % of the time in all); A* with the rest. The lower bound
     printed is the larger of the relaxation's and A*'s, both proven.
     """
@@ -448,6 +449,13 @@ def solve(g: Geometry, time_limit: float, width: int = 8, relaxation: bool = Tru
         proven, verdicts = relax.lower_bound(g, start_bound, g.max_steps, 0.4 * time_limit)
         notes.append("relaxation: " + ", ".join(f"T={v.horizon} {v.status} ({v.seconds:.1f} s)" for v in verdicts))
     incumbent = best_team(g, deadline)
+    # a short A* first: on a small world it proves the optimum in milliseconds, where the schedule searches
+    # below would use their whole share of the time limit before A* ran (and its interrupted bound is proven)
+    quick = astar(g, incumbent, min(deadline, began + 0.1 * time_limit))
+    if quick.exact:
+        quick.notes, quick.seconds = notes, time.monotonic() - began
+        return quick
+    proven = max(proven, quick.lower_bound)
     team = best_team_parameters(g)
     for beam_width in (width, 4 * width):  # a wider second pass while time is left
         if time.monotonic() > began + 0.45 * time_limit or (incumbent is not None and incumbent.state.t <= proven):
