@@ -298,9 +298,9 @@ def test_runs_filters_by_seed_convergence_and_configuration_fields_as_the_dashbo
     seed = json.loads(invoke("runs", "--db", str(listed_db), "-f", "json").stdout)[0]["seed"]
     assert 3 in ids("--seed", str(seed))
     from truss_des.db.runs import RunFilter, run_conditions
-    from truss_des.ui.queries import RunFilters, _conditions
-    ui = RunFilters(method=("e",), hosv=(4,), converged="no", where=(("learning.G", "0.5"),))
-    assert [str(c) for c in _conditions(ui)] == [str(c) for c in run_conditions(
+    from truss_des.ui.queries import RunFilters
+    ui = RunFilters(method=("e",), hosv=(4,), converged="no", where=(("learning.G", "0.5"),), sort="seed", page=3)
+    assert [str(c) for c in run_conditions(ui)] == [str(c) for c in run_conditions(
         RunFilter(method=("e",), hosv=(4,), converged="no", where=(("learning.G", "0.5"),)))]
 
 

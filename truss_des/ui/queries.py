@@ -22,15 +22,7 @@ from typing import Any
 from sqlalchemy import Connection, bindparam, func, select, text
 
 from truss_des.db.models import Iteration, Run, RuleStrength, Sweep
-from truss_des.db.runs import (  # noqa: F401 - FilterError, STATUSES, config_fields: the pages' names for them
-    CONVERGED,
-    STATUSES,
-    FilterError,
-    RunFilter,
-    config_fields,
-    run_conditions,
-    where_item,
-)
+from truss_des.db.runs import CONVERGED, STATUSES, FilterError, RunFilter, config_fields, run_conditions, where_item
 from truss_des.vocabulary import METHODS
 
 RUNS = Run.__table__
@@ -55,16 +47,10 @@ DEFAULT_PAGE_SIZE = 50
 # -- the runs page ---------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class RunFilters:
-    """What the runs page was asked for, validated; ``query`` gives it back as URL parameters."""
+class RunFilters(RunFilter):
+    """What the runs page was asked for, validated: the selection (:class:`~truss_des.db.runs.RunFilter`,
+    the one ``truss-des runs`` uses) and how to show it; ``query`` gives it back as URL parameters."""
 
-    method: tuple[str, ...] = ()
-    hosv: tuple[int, ...] = ()
-    seed: int | None = None
-    status: str | None = None
-    converged: str | None = None  # "yes", "no" or "unknown" (not finished)
-    sweep: int | None = None
-    where: tuple[tuple[str, str], ...] = ()  # (configuration field, value as typed)
     sort: str = "id"
     order: str = "asc"
     page: int = 1
@@ -139,12 +125,6 @@ def parse_filters(params: Mapping[str, Sequence[str]]) -> RunFilters:
                       order=order, page=_integer("page", _one(params, "page"), 1) or 1, per=per)
 
 
-def _conditions(filters: RunFilters) -> list[Any]:
-    return run_conditions(RunFilter(method=filters.method, hosv=filters.hosv, seed=filters.seed,
-                                    status=filters.status, converged=filters.converged, sweep=filters.sweep,
-                                    where=filters.where))
-
-
 @dataclass(frozen=True)
 class RunPage:
     rows: list[dict[str, Any]]
@@ -157,7 +137,7 @@ class RunPage:
 
 def runs_page(conn: Connection, filters: RunFilters) -> RunPage:
     """One page of the runs table, with the number of runs that match and the sweeps' names."""
-    conditions = _conditions(filters)
+    conditions = run_conditions(filters)
     total = conn.scalar(select(func.count()).select_from(RUNS).where(*conditions)) or 0
     pages = max(1, math.ceil(total / filters.per))
     page = min(filters.page, pages)

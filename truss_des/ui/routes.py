@@ -24,6 +24,7 @@ from starlette.responses import JSONResponse, RedirectResponse, Response
 from starlette.templating import Jinja2Templates
 
 from truss_des.db.database import Database, reading
+from truss_des.db.runs import STATUSES, FilterError, config_fields
 from truss_des.ui import charts, queries
 from truss_des.vocabulary import DEADLOCK_KINDS, METHODS, OUTCOMES, Outcome
 
@@ -100,12 +101,12 @@ def runs(request: Request) -> Response:
     board: Dashboard = request.app.state.board
     try:
         filters = queries.parse_filters(_params(request))
-    except queries.FilterError as exc:
+    except FilterError as exc:
         return board.page(request, "error.html", 400, title="bad filter", message=str(exc))
     with board.reading() as conn:
         page = queries.runs_page(conn, filters)
     return board.page(request, "runs.html", page=page, filters=filters, columns=queries.RUN_COLUMNS,
-                      methods=METHODS, statuses=queries.STATUSES, fields=queries.config_fields(),
+                      methods=METHODS, statuses=STATUSES, fields=config_fields(),
                       page_sizes=queries.PAGE_SIZES)
 
 
