@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from sqlalchemy import inspect
 
 from truss_des.config import METHODS, Config
 from truss_des.db import loaders, optima
@@ -148,12 +147,11 @@ def load_baselines(url: Target, sweep_id: int | None = None) -> BaselinesData:
 
 def load_optima(url: Target, geometry: str, triangles: int) -> pd.DataFrame | None:
     """The optimum per team size of the sweep's world (``geometry``, ``triangles``) from table ``optima``; None
-    when no optimum of that world is stored (or the table does not exist: a database older than migration 0008).
+    when no optimum of that world is stored (a database this version reads is at the head schema, so the table
+    is there).
 
     Uses ``hosv, geometry, steps, bound_kind, lower_bound`` and combines them with :func:`optimum_bounds`."""
     with reading(Database.of(url)) as connection:
-        if not inspect(connection).has_table("optima"):
-            return None
         rows = optima.load_optima(connection)
     rows = rows[(rows["geometry"] == geometry) & (rows["triangles"] == triangles)]
     if rows.empty:
