@@ -22,8 +22,8 @@ from truss_des.errors import StoreError
 
 REV1 = Path(__file__).parent / "data" / "schema_0001.db"
 TABLES = ("sweeps", "runs", "iterations", "fired_compact", "fired_rules_wide", "strength_values", "delta_values",
-          "deadlocks", "deadlock_waits", "rules")
-VIEWS = {"run_summary", "learning_curve", "deadlock_kinds", "rule_usage", "fired_rules"}
+          "deadlock_snapshots", "deadlock_texts", "deadlocks_wide", "deadlock_waits_wide", "rules")
+VIEWS = {"run_summary", "learning_curve", "deadlock_kinds", "rule_usage", "fired_rules", "deadlocks", "deadlock_waits"}
 COUNTED = ("sweeps", "runs", "iterations", "fired_rules", "deadlocks", "deadlock_waits", "rules")  # rows users see
 
 

@@ -262,16 +262,8 @@ class DeltaValue(Base):
     value: Mapped[float] = mapped_column(Double)
 
 
-class Deadlock(Base):
-    """The deadlock that ended an iteration: when, which kind of Fig. 7, who detected it, and why."""
-
-    __tablename__ = "deadlocks"
-    __table_args__ = (
-        ForeignKeyConstraint(
-            ["run_id", "iteration"], ["iterations.run_id", "iterations.number"], ondelete="CASCADE"
-        ),
-        CheckConstraint(_one_of("kind", DEADLOCK_KINDS), name="kind"),
-    )
+class DeadlockColumns:
+    """The seven columns of a deadlock, as the view ``deadlocks`` shows them and ``deadlocks_wide`` stores them."""
 
     run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
     iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -283,15 +275,31 @@ class Deadlock(Base):
     subkind: Mapped[str | None] = mapped_column(String(16))
 
 
-class DeadlockWait(Base):
-    """One HOSV at the moment of a deadlock: where it was, what it held and waited for, and for whom."""
+class Deadlock(DeadlockColumns, ViewBase):
+    """The deadlock that ended an iteration: when, which kind of Fig. 7, who detected it, and why.
 
-    __tablename__ = "deadlock_waits"
+    A view since revision 0010 (:mod:`truss_des.db.compact_deadlocks`): stored as one row of
+    ``deadlock_snapshots`` with its waits, or, the rare deadlock a row cannot hold, in ``deadlocks_wide``."""
+
+    __tablename__ = "deadlocks"
+
+
+class DeadlocksWide(DeadlockColumns, Base):
+    """A deadlock the compact row cannot hold, stored as it is (the table ``deadlocks`` up to revision 0009)."""
+
+    __tablename__ = "deadlocks_wide"
     __table_args__ = (
         ForeignKeyConstraint(
-            ["run_id", "iteration"], ["deadlocks.run_id", "deadlocks.iteration"], ondelete="CASCADE"
+            ["run_id", "iteration"], ["iterations.run_id", "iterations.number"], ondelete="CASCADE"
         ),
+        CheckConstraint(_one_of("kind", DEADLOCK_KINDS), name="kind"),
+        {"sqlite_with_rowid": False},
     )
+
+
+class DeadlockWaitColumns:
+    """The thirteen columns of an HOSV at a deadlock, as the view ``deadlock_waits`` shows them and
+    ``deadlock_waits_wide`` stores them."""
 
     run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
     iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -307,6 +315,82 @@ class DeadlockWait(Base):
     blocked_by: Mapped[str | None] = mapped_column(String(400))
     # the HOSV's fault in force at that moment (stop, leave, slow, sensor; revision 0009); NULL: healthy
     fault: Mapped[str | None] = mapped_column(String(16))
+
+
+class DeadlockWait(DeadlockWaitColumns, ViewBase):
+    """One HOSV at the moment of a deadlock: where it was, what it held and waited for, and for whom.
+
+    A view since revision 0010: a column of the deadlock's ``deadlock_snapshots`` row, or a row of
+    ``deadlock_waits_wide``."""
+
+    __tablename__ = "deadlock_waits"
+
+
+class DeadlockWaitsWide(DeadlockWaitColumns, Base):
+    """The HOSVs of a deadlock in ``deadlocks_wide``, stored as they are (``deadlock_waits`` up to revision 0009)."""
+
+    __tablename__ = "deadlock_waits_wide"
+    __table_args__ = (
+        ForeignKeyConstraint(
+            ["run_id", "iteration"], ["deadlocks_wide.run_id", "deadlocks_wide.iteration"], ondelete="CASCADE"
+        ),
+        {"sqlite_with_rowid": False},
+    )
+
+
+class DeadlockSnapshot(Base):
+    """One deadlock with every HOSV's wait as codes (:mod:`truss_des.db.compact_deadlocks`).
+
+    ``kind``, ``subkind`` are codes of the vocabulary; ``w0`` .. ``w9`` one code per HOSV (NULL past the
+    team); ``r0`` .. ``r9`` the reason's clauses as ids in the run's ``deadlock_texts`` (NULL past the
+    last). ``WITHOUT ROWID`` on SQLite: the rows are the key's b-tree."""
+
+    __tablename__ = "deadlock_snapshots"
+    __table_args__ = (
+        ForeignKeyConstraint(
+            ["run_id", "iteration"], ["iterations.run_id", "iterations.number"], ondelete="CASCADE"
+        ),
+        {"sqlite_with_rowid": False},
+    )
+
+    run_id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    iteration: Mapped[int] = mapped_column(Integer, primary_key=True)
+    time: Mapped[int] = mapped_column(Integer)
+    kind: Mapped[int] = mapped_column(SmallInteger)
+    detected_by: Mapped[int] = mapped_column(SmallInteger)
+    subkind: Mapped[int] = mapped_column(SmallInteger)
+    w0: Mapped[int | None] = mapped_column(BigInteger)
+    w1: Mapped[int | None] = mapped_column(BigInteger)
+    w2: Mapped[int | None] = mapped_column(BigInteger)
+    w3: Mapped[int | None] = mapped_column(BigInteger)
+    w4: Mapped[int | None] = mapped_column(BigInteger)
+    w5: Mapped[int | None] = mapped_column(BigInteger)
+    w6: Mapped[int | None] = mapped_column(BigInteger)
+    w7: Mapped[int | None] = mapped_column(BigInteger)
+    w8: Mapped[int | None] = mapped_column(BigInteger)
+    w9: Mapped[int | None] = mapped_column(BigInteger)
+    r0: Mapped[int] = mapped_column(Integer)
+    r1: Mapped[int | None] = mapped_column(Integer)
+    r2: Mapped[int | None] = mapped_column(Integer)
+    r3: Mapped[int | None] = mapped_column(Integer)
+    r4: Mapped[int | None] = mapped_column(Integer)
+    r5: Mapped[int | None] = mapped_column(Integer)
+    r6: Mapped[int | None] = mapped_column(Integer)
+    r7: Mapped[int | None] = mapped_column(Integer)
+    r8: Mapped[int | None] = mapped_column(Integer)
+    r9: Mapped[int | None] = mapped_column(Integer)
+
+
+class DeadlockText(Base):
+    """One distinct text of a run's deadlocks (a place, task, target, blocked_by list or reason clause);
+    ``id`` is ``local * 8 + tag`` (truss_des.db.compact_deadlocks)."""
+
+    __tablename__ = "deadlock_texts"
+    __table_args__ = ({"sqlite_with_rowid": False},)
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=False)
+    value: Mapped[str] = mapped_column(Text)
 
 
 class RuleStrength(Base):
@@ -356,10 +440,7 @@ class Fault(Base):
     position: Mapped[int | None] = mapped_column(Integer)
 
 
-TABLES = [Sweep.__table__, Run.__table__, Iteration.__table__, FiredCompact.__table__, FiredRuleWide.__table__,
-          StrengthValue.__table__, DeltaValue.__table__, Deadlock.__table__, DeadlockWait.__table__,
-          RuleStrength.__table__, Fault.__table__]
-VIEWS = [FiredRule.__table__]  # queried like tables; created by the migrations
+VIEWS = [FiredRule.__table__, Deadlock.__table__, DeadlockWait.__table__]  # queried like tables; created by the migrations
 BOUND_KINDS = ("exact", "lower", "upper")  # truss_des.optimum.optimum.BOUND_KINDS
 
 
@@ -395,5 +476,6 @@ class OptimumRow(Base):
     package_version: Mapped[str] = mapped_column(String(64))
 
 
+# the relations users query (docs/schema.md), tables and views alike
 TABLES = [Sweep.__table__, Run.__table__, Iteration.__table__, FiredRule.__table__, Deadlock.__table__,
           DeadlockWait.__table__, RuleStrength.__table__]

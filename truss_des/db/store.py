@@ -38,8 +38,10 @@ from truss_des.db.database import Database, Target
 from truss_des.db.engine import DATABASE_ERRORS, translate
 from truss_des.db.models import (
     RUN_STATUSES,
-    Deadlock,
-    DeadlockWait,
+    DeadlockSnapshot,
+    DeadlocksWide,
+    DeadlockText,
+    DeadlockWaitsWide,
     DeltaValue,
     Fault,
     FiredCompact,
@@ -318,8 +320,8 @@ class RunStore:
 
 def delete_run(conn: Connection, run_id: int) -> None:
     """Remove a run and every row that belongs to it, children first (no reliance on cascades)."""
-    for model in (Fault, DeadlockWait, Deadlock, FiredCompact, FiredRuleWide, StrengthValue, DeltaValue,
-                  Iteration, RuleStrength):
+    for model in (Fault, DeadlockWaitsWide, DeadlocksWide, DeadlockSnapshot, DeadlockText, FiredCompact,
+                  FiredRuleWide, StrengthValue, DeltaValue, Iteration, RuleStrength):
         conn.execute(delete(model).where(model.run_id == run_id))
     conn.execute(delete(Run).where(Run.id == run_id))
 

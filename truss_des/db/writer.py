@@ -33,12 +33,14 @@ from collections.abc import Sequence
 from itertools import chain, repeat
 from typing import Any
 
-from sqlalchemy import Connection, insert, select, text
+from sqlalchemy import Connection, func, insert, select, text
 
-from truss_des.db import compact
+from truss_des.db import compact, compact_deadlocks
 from truss_des.db.models import (
-    Deadlock,
-    DeadlockWait,
+    DeadlockSnapshot,
+    DeadlocksWide,
+    DeadlockText,
+    DeadlockWaitsWide,
     DeltaValue,
     Fault,
     FiredCompact,
@@ -54,9 +56,8 @@ FIRED_COLUMNS = ("run_id", "iteration", *records.FIRED_COLUMNS)  # the key, then
 assert FIRED_COLUMNS == compact.WIDE_COLUMNS  # the view's columns, and fired_rules_wide's
 ITERATION_COLUMNS = ("run_id", "number", "outcome", "steps", "fired_count", "deadlock_kind", "beams_placed",
                      "vertices_connected", "simpy_events", "deadlock_subkind")
-DEADLOCK_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason", "subkind")
-WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", "holding", "task",
-                "waiting_for", "target", "since", "blocked_by", "fault")
+DEADLOCK_COLUMNS = compact_deadlocks.HEAD_COLUMNS  # the view deadlocks's columns (deadlock_rows' heads)
+WAIT_COLUMNS = compact_deadlocks.WAIT_COLUMNS  # the view deadlock_waits's (deadlock_rows' waits)
 FAULT_COLUMNS = ("run_id", "iteration", "hosv", "event", "step", "mode", "origin", "factor", "field", "value",
                  "recover_after", "holding", "place", "position")
 
@@ -207,8 +208,13 @@ def write_entries(connection: Connection,
         bulk_insert(connection, FiredCompact.__tablename__, compact.COMPACT_COLUMNS, encoded.compact)
         bulk_insert(connection, FiredRuleWide.__tablename__, FIRED_COLUMNS, encoded.wide)
         fired += sum(len(columns[0]) for _, columns in blocks)
-    bulk_insert(connection, Deadlock.__tablename__, DEADLOCK_COLUMNS, heads)
-    bulk_insert(connection, DeadlockWait.__tablename__, WAIT_COLUMNS, waits)
+    if heads:
+        encoded = compact_deadlocks.encode(heads, waits, lambda run_id: run_texts(connection, run_id))
+        bulk_insert(connection, DeadlockText.__tablename__, compact_deadlocks.TEXT_COLUMNS, encoded.texts)
+        bulk_insert(connection, DeadlockSnapshot.__tablename__, compact_deadlocks.SNAPSHOT_COLUMNS,
+                    encoded.snapshots)
+        bulk_insert(connection, DeadlocksWide.__tablename__, DEADLOCK_COLUMNS, encoded.wide_heads)
+        bulk_insert(connection, DeadlockWaitsWide.__tablename__, WAIT_COLUMNS, encoded.wide_waits)
     bulk_insert(connection, Fault.__tablename__, FAULT_COLUMNS, faults)
     return fired
 
@@ -242,6 +248,26 @@ def run_values(connection: Connection, run_id: int) -> compact.RunValues:
         cache.clear()
     cache[run_id] = values
     return values
+
+
+def run_texts(connection: Connection, run_id: int) -> compact_deadlocks.RunTexts:
+    """The run's deadlock dictionary: the connection's copy if the database holds exactly as many texts,
+    otherwise read from the database (and kept on the connection). Texts are only ever added, so an equal
+    count is the same dictionary."""
+    cache = connection.info.setdefault("deadlock_texts", {})
+    stored = connection.execute(select(func.count()).select_from(DeadlockText)
+                                .where(DeadlockText.run_id == run_id)).scalar_one()
+    texts = cache.get(run_id)
+    if texts is not None and texts.size == stored:
+        return texts
+    texts = compact_deadlocks.RunTexts()
+    for ident, value in connection.execute(select(DeadlockText.id, DeadlockText.value)
+                                           .where(DeadlockText.run_id == run_id)):
+        texts.add_stored(ident, value)
+    if len(cache) > 64:  # a long-lived connection that wrote many runs: keep the recent ones
+        cache.clear()
+    cache[run_id] = texts
+    return texts
 
 
 def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], rows: Sequence[tuple],
@@ -279,6 +305,6 @@ def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], ro
 
 
 def _tables() -> list[Any]:  # pragma: no cover - fallback path only
-    from truss_des.db.models import TABLES
+    from truss_des.db.models import Base
 
-    return TABLES
+    return list(Base.metadata.tables.values())

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import and_, func, select
+from sqlalchemy import func, select
 
 from truss_des.db import loaders
 from truss_des.db.database import Database, Target, reading
@@ -287,10 +287,12 @@ def _deadlock_iterations(url: Target, ids: list[int]) -> pd.DataFrame:
     frames = []
     with reading(url) as connection:
         for start in range(0, len(ids), 500):
+            # the deadlocks view is only read where the iteration row has no sub-kind (COALESCE stops at
+            # the first non-NULL argument on SQLite and PostgreSQL): decoding every deadlock would cost more
+            stored = (select(heads.c.subkind).where(heads.c.run_id == its.c.run_id, heads.c.iteration == its.c.number)
+                      .scalar_subquery())
             query = (select(its.c.run_id, its.c.deadlock_kind.label("kind"),
-                            func.coalesce(its.c.deadlock_subkind, heads.c.subkind).label("subkind"))
-                     .select_from(its.outerjoin(heads, and_(heads.c.run_id == its.c.run_id,
-                                                            heads.c.iteration == its.c.number)))
+                            func.coalesce(its.c.deadlock_subkind, stored).label("subkind"))
                      .where(its.c.run_id.in_(ids[start:start + 500]), its.c.deadlock_kind.is_not(None))
                      .order_by(its.c.run_id, its.c.number))
             frames.append(pd.read_sql(query, connection))
