@@ -33,8 +33,10 @@ from truss_des.config import build_config
 from truss_des.db.store import open_store
 from truss_des.sim.learner import LearningRun
 
-TABLES = ("iterations", "fired_compact", "fired_rules_wide", "strength_values", "delta_values", "deadlocks",
-          "deadlock_waits", "rules")  # every table of a run's rows (fired_rules is a view over the first four)
+# every table of a run's rows (fired_rules is a view over the four after iterations, deadlocks and
+# deadlock_waits over the four after those)
+TABLES = ("iterations", "fired_compact", "fired_rules_wide", "strength_values", "delta_values", "deadlock_snapshots",
+          "deadlock_texts", "deadlocks_wide", "deadlock_waits_wide", "rules")
 
 
 def store_seed_run(db: Path, iterations: int) -> int:

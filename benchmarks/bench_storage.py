@@ -3,8 +3,9 @@
 Prints, for the issue's targets:
 
 1. rows/s of the project's trace writer (records -> compact rows -> executemany, in its transaction)
-   versus raw ``sqlite3`` ``executemany`` of the same rows (the iteration, deadlock and wait rows, and the
-   compact rows: ``fired_compact`` and the run's dictionaries, :mod:`truss_des.db.compact`), already built
+   versus raw ``sqlite3`` ``executemany`` of the same rows (the iteration rows, the compact deadlock rows:
+   ``deadlock_snapshots`` and the run's texts, :mod:`truss_des.db.compact_deadlocks`, and the compact
+   fired-rule rows: ``fired_compact`` and the run's dictionaries, :mod:`truss_des.db.compact`), already built
    as plain tuples, into the same schema, with the same PRAGMAs and ``BEGIN IMMEDIATE``, in the same
    process (target: writer >= 80% of raw); both rates count fired rules (a compact row holds up to two);
 2. bytes per fired-rule row on disk (the compact tables' pages, and the whole file);
@@ -34,7 +35,7 @@ from pathlib import Path
 
 from truss_des.config import build_config
 from truss_des.db.store import open_store
-from truss_des.db import compact
+from truss_des.db import compact, compact_deadlocks
 from truss_des.db.writer import DEADLOCK_COLUMNS, ITERATION_COLUMNS, WAIT_COLUMNS, deadlock_rows, iteration_row
 from truss_des.runner import execute
 from truss_des.sim.learner import learn
@@ -71,6 +72,7 @@ def raw_rate(records, directory: Path, tag: str) -> float:
     deadlocks = [deadlock_rows(1, r) for r in records]  # the writer stores these too: so must raw
     heads = [row for head, _ in deadlocks for row in head]
     waits = [row for _, wait in deadlocks for row in wait]
+    snapshots = compact_deadlocks.encode(heads, waits, lambda run: compact_deadlocks.RunTexts())  # as stored
     encoded = compact_rows(1, records)
     connection = sqlite3.connect(path, isolation_level=None)
     connection.execute("PRAGMA synchronous = NORMAL")
@@ -84,7 +86,11 @@ def raw_rate(records, directory: Path, tag: str) -> float:
     connection.executemany(f"INSERT INTO iterations ({', '.join(ITERATION_COLUMNS)}) VALUES "
                            f"({', '.join('?' * len(ITERATION_COLUMNS))})", iterations)
     insert_compact(connection, encoded)
-    for table, columns, rows in (("deadlocks", DEADLOCK_COLUMNS, heads), ("deadlock_waits", WAIT_COLUMNS, waits)):
+    for table, columns, rows in (
+            (compact_deadlocks.TEXTS_TABLE, compact_deadlocks.TEXT_COLUMNS, snapshots.texts),
+            (compact_deadlocks.SNAPSHOTS_TABLE, compact_deadlocks.SNAPSHOT_COLUMNS, snapshots.snapshots),
+            (compact_deadlocks.WIDE_HEADS_TABLE, DEADLOCK_COLUMNS, snapshots.wide_heads),
+            (compact_deadlocks.WIDE_WAITS_TABLE, WAIT_COLUMNS, snapshots.wide_waits)):
         if rows:
             connection.executemany(f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
                                    f"({', '.join('?' * len(columns))})", rows)

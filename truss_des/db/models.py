@@ -13,6 +13,11 @@ in per-run dictionaries (``strength_values``, ``delta_values``). The compact tab
 tables are ``WITHOUT ROWID`` so rows are stored clustered by that key, with no second b-tree to
 maintain on every insert.
 
+``deadlocks`` and ``deadlock_waits`` are views too since revision 0010, over ``deadlock_snapshots`` (one
+row of codes per deadlock, every HOSV's wait one integer, :mod:`truss_des.db.compact_deadlocks`) and the
+per-run texts of ``deadlock_texts``; the rare deadlock a row cannot hold is kept whole in
+``deadlocks_wide`` and ``deadlock_waits_wide``.
+
 No simulation code lives here and nothing here imports the simulation: the mapping from the
 simulation's records to rows is in :mod:`truss_des.db.writer`.
 """

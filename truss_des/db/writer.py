@@ -18,6 +18,10 @@ rows either. What a level leaves out is never built, never pickled to a backgrou
 written, so a lower level saves time as well as space; :func:`write_entries` writes whatever an entry
 holds and needs to know no level.
 
+Deadlocks are stored compact too (:mod:`truss_des.db.compact_deadlocks`): a deadlock and its waits become
+one ``deadlock_snapshots`` row plus the run's new texts (:func:`run_texts` keeps the run's dictionary on
+the connection, checked against the database once a batch as the fired-rule dictionaries are).
+
 Fired rules are stored compact (:mod:`truss_des.db.compact`): :func:`write_entries` encodes a batch's
 columns with numpy into ``fired_compact`` rows (two firings a row) plus the run's new dictionary values,
 and the rare firing no code can hold into ``fired_rules_wide``. The run's dictionaries are kept on the
