@@ -98,6 +98,7 @@ def test_a_deadlock_is_one_row_of_codes_and_texts_get_ids_in_first_seen_order():
     (_head(subkind="new_pattern"), [_wait(0)]),
     (_head(), [_wait(1)]),  # HOSVs not numbered from 0
     (_head(time=2.5), [_wait(0)]),  # a value that would not come back as it was
+    (_head(), [_wait(0, place="x" * 65)]),  # longer than the column allowed: the database must judge it
 ])
 def test_what_no_row_holds_is_stored_wide_whole_and_its_texts_are_not_kept(head, waits):
     texts = cd.RunTexts()

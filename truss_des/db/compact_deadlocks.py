@@ -77,6 +77,9 @@ TEXT_FIELDS = ((PLACE, PLACE_SHIFT, PLACE_BITS), (TASK, TASK_SHIFT, TASK_BITS),
                (TARGET, TARGET_SHIFT, TARGET_BITS), (BLOCKED_BY, BLOCKED_SHIFT, BLOCKED_BITS))
 assert BLOCKED_SHIFT + BLOCKED_BITS <= 63
 CLAUSE_LIMIT = 1 << 24  # local clause ids of a run (a column each, no packing)
+# the lengths the columns of revisions 0001-0009 allowed (VARCHAR(n)); a longer text is stored wide, where the
+# database judges it as it always did (the views cast to these types, and PostgreSQL's cast would truncate)
+TEXT_LENGTHS = {PLACE: 64, TASK: 64, BLOCKED_BY: 400}
 SEPARATOR = "; "
 
 
@@ -122,7 +125,7 @@ class _Pending:
     def local(self, tag: int, text: str | None, limit: int) -> int:
         if text is None:
             return 0
-        if not isinstance(text, str):
+        if not isinstance(text, str) or len(text) > TEXT_LENGTHS.get(tag, len(text)):
             raise DoesNotFit
         key = (tag, text)
         local = self.texts.ids.get(key) or self.new.get(key)
