@@ -87,8 +87,8 @@ def test_a_failure_in_the_writer_process_is_a_store_error_in_the_main_process(tm
     with open_store(db, background=True, batch_rows=1) as store:
         run_id = store.begin_run(config)
         with sqlite3.connect(db) as connection:
-            connection.execute("DROP TABLE deadlock_waits")
-        with pytest.raises(StoreError, match="no such table: deadlock_waits"):
+            connection.execute("DROP TABLE deadlock_snapshots")
+        with pytest.raises(StoreError, match="no such table: deadlock_snapshots"):
             for record in records:
                 store.add_iteration(run_id, record)
             store.flush()
@@ -110,7 +110,7 @@ def test_a_failure_not_yet_raised_is_raised_by_finish_run_after_recording_the_st
     store.add_iteration(run_id, records[0])
     store.flush()  # iteration 1 committed by the writer
     with sqlite3.connect(db) as connection:
-        connection.execute("DROP TABLE deadlock_waits")
+        connection.execute("DROP TABLE deadlock_snapshots")
     store.add_iteration(run_id, records[1])
     store._hand_over()  # handed over, not waited for
     with pytest.raises(StoreError, match="no such table"):

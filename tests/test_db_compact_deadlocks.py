@@ -12,6 +12,7 @@ import pytest
 from db_support import backend_url, pg_url  # noqa: F401 - pg_url is a fixture
 from sqlalchemy import create_engine, inspect, text
 
+from truss_des import vocabulary
 from truss_des.config import build_config
 from truss_des.db import compact_deadlocks as cd
 from truss_des.db import migrate
@@ -119,6 +120,15 @@ def test_too_many_distinct_places_in_a_run_send_the_rest_wide():
     waits = [_wait(0, iteration=i, place=f"place {i}") for i in range(limit + 1)]
     out = cd.encode(heads, waits, lambda run: texts)
     assert len(out.snapshots) == limit - 1 and [h[1] for h in out.wide_heads] == [limit - 1, limit]
+
+
+def test_the_frozen_vocabularies_are_the_models():
+    """The views decode the codes with the lists of revision 0010; a change of the vocabulary needs a migration
+    that recreates the views (until then its new words are stored wide, losslessly)."""
+    assert cd.KINDS == vocabulary.DEADLOCK_KINDS
+    assert cd.SUBKINDS == tuple(s.value for s in vocabulary.DeadlockSubkind)
+    assert cd.WAITING_FOR == tuple(w.value for w in vocabulary.WaitingFor)
+    assert cd.FAULTS == vocabulary.FAULT_MODES
 
 
 # -- fresh runs ----------------------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from typer.testing import CliRunner
 
 from truss_des.cli.main import app
 from truss_des.config import build_config
+from truss_des.db import compact_deadlocks as cd
 from truss_des.db.store import open_store
 from truss_des.replay import (
     Difference,
@@ -247,14 +248,24 @@ def test_a_run_whose_stored_steps_differ_is_refused_with_exit_3_and_nothing_writ
     assert _cli("replay", "--db", str(lower), "--run", "1", "--iterations", "1-3").exit_code == 0
 
 
+def _shift_since(db, number: int, by: int) -> None:
+    """``since`` of every waiting HOSV of deadlock ``number`` changed by ``by``, in the stored codes (the view
+    deadlock_waits cannot be written; truss_des/db/compact_deadlocks.py)."""
+    one = 1 << cd.SINCE_SHIFT
+    for slot in cd.WAIT_SLOTS:
+        _sql(db, f"UPDATE deadlock_snapshots SET {slot} = {slot} + {by * one} WHERE iteration = {number} "
+                 f"AND (({slot} >> {cd.SINCE_SHIFT}) & {(1 << cd.SINCE_BITS) - 1}) > 0")
+    assert _count(f"sqlite:///{db}", "SELECT count(*) FROM deadlocks_wide") == 0  # nothing there to change
+
+
 def test_another_deadlock_row_or_fingerprint_is_refused(tmp_path):
     lower = tmp_path / "lower.db"
     _store(str(lower), SMALL, "iterations")
     number = _count(f"sqlite:///{lower}", "SELECT min(iteration) FROM deadlocks")
-    _sql(lower, f"UPDATE deadlock_waits SET since = since + 1 WHERE iteration = {number} AND since IS NOT NULL")
+    _shift_since(lower, number, +1)
     with pytest.raises(ReplayMismatch, match=f"iteration {number}: wait of HOSV \\d: since stored"):
         replay_run(str(lower), 1)
-    _sql(lower, f"UPDATE deadlock_waits SET since = since - 1 WHERE iteration = {number} AND since IS NOT NULL")
+    _shift_since(lower, number, -1)
     _sql(lower, "UPDATE runs SET config_fingerprint = '0123456789abcdef'")
     result = _cli("replay", "--db", str(lower), "--run", "1")
     assert result.exit_code == 3
@@ -306,8 +317,8 @@ def test_a_running_run_is_refused_and_an_interrupted_one_replays(tmp_path):
     result = _cli("replay", "--db", str(lower), "--run", "1")
     assert result.exit_code == 2 and "run 1 is 'running'" in result.output
     # an interrupted run (its stored iterations are whole): replayed up to its last stored iteration
-    _sql(lower, "DELETE FROM deadlock_waits WHERE iteration > 9")
-    _sql(lower, "DELETE FROM deadlocks WHERE iteration > 9")
+    for table in ("deadlock_waits_wide", "deadlocks_wide", "deadlock_snapshots"):  # deadlocks' stored tables
+        _sql(lower, f"DELETE FROM {table} WHERE iteration > 9")
     _sql(lower, "DELETE FROM iterations WHERE number > 9")
     _sql(lower, "UPDATE runs SET status = 'interrupted', iterations = 9")
     result = replay_run(str(lower), 1)

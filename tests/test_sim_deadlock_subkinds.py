@@ -177,7 +177,8 @@ def test_audit_derives_the_subkind_of_a_deadlock_stored_without_one(stored, tmp_
     copy = tmp_path / "old.db"
     copy.write_bytes(db.read_bytes())
     with sqlite3.connect(copy) as connection:
-        connection.execute("UPDATE deadlocks SET subkind = NULL")
+        connection.execute("UPDATE deadlock_snapshots SET subkind = 0")  # 0: NULL (deadlocks is a view over it)
+        connection.execute("UPDATE deadlocks_wide SET subkind = NULL")
     for subkind, run_id in runs.items():
         verdict = audit_iteration(copy, run_id, 1).verdict
         assert (verdict.subkind, verdict.subkind_recorded) == (subkind.value, False)

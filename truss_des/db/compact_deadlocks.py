@@ -14,7 +14,7 @@ it repeats within a run, so from schema revision 0010 a deadlock is stored as on
   each clause stored once per run in ``deadlock_texts``; ``r0`` .. ``r9`` are the clauses' ids. Clauses
   repeat far more than whole sentences ("HOSV 2 waits for beams (beams 5) since step 9").
 * **Fixed vocabularies as codes**: kind, sub-kind, ``waiting_for`` and fault by their position in
-  :mod:`truss_des.vocabulary`'s lists.
+  the lists frozen here (revision 0010's, which are :mod:`truss_des.vocabulary`'s).
 * **Anything else is stored as it was.** A deadlock a row cannot hold (more than ten HOSVs or clauses, a
   value outside a code's bit range, a word outside a vocabulary) goes whole into ``deadlocks_wide`` and
   ``deadlock_waits_wide``, which have today's columns.
@@ -34,8 +34,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from itertools import groupby
 
-from truss_des import vocabulary
-
 SNAPSHOTS_TABLE = "deadlock_snapshots"
 TEXTS_TABLE = "deadlock_texts"
 WIDE_HEADS_TABLE = "deadlocks_wide"
@@ -53,10 +51,15 @@ CLAUSE_SLOTS = tuple(f"r{k}" for k in range(CLAUSES))
 SNAPSHOT_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "subkind", *WAIT_SLOTS, *CLAUSE_SLOTS)
 TEXT_COLUMNS = ("run_id", "id", "value")
 
-KINDS = vocabulary.DEADLOCK_KINDS  # code = position
-SUBKINDS = tuple(s.value for s in vocabulary.DeadlockSubkind)  # code = position + 1; 0 = NULL
-WAITING_FOR = tuple(w.value for w in vocabulary.WaitingFor)  # code = position + 1; 0 = NULL
-FAULTS = vocabulary.FAULT_MODES  # code = position + 1; 0 = healthy (NULL)
+# The fixed vocabularies, frozen as revision 0010's views decode them (the views' CASE lists are in the
+# database, not in this code): a word not listed here is stored wide, never as a code the views would not
+# know. tests/test_db_compact_deadlocks.py checks they are truss_des.vocabulary's; when that changes, a new
+# migration recreates the views with the new lists.
+KINDS = ("a", "b", "c", "other")  # code = position
+SUBKINDS = ("all_hold", "all_connect", "jam", "waiting_bay", "idle_bay", "b_one_holder", "late_arrival",
+            "no_beam_coming", "no_connector", "unexplained")  # code = position + 1; 0 = NULL
+WAITING_FOR = ("connection", "beams", "passage")  # code = position + 1; 0 = NULL
+FAULTS = ("stop", "leave", "slow", "sensor")  # code = position + 1; 0 = healthy (NULL)
 
 # dictionary tags: which field a text of deadlock_texts belongs to
 PLACE, TASK, TARGET, BLOCKED_BY, CLAUSE = range(5)
@@ -76,6 +79,7 @@ BLOCKED_SHIFT, BLOCKED_BITS = 54, 8
 TEXT_FIELDS = ((PLACE, PLACE_SHIFT, PLACE_BITS), (TASK, TASK_SHIFT, TASK_BITS),
                (TARGET, TARGET_SHIFT, TARGET_BITS), (BLOCKED_BY, BLOCKED_SHIFT, BLOCKED_BITS))
 assert BLOCKED_SHIFT + BLOCKED_BITS <= 63
+assert len(WAITING_FOR) < 1 << WAITING_BITS and len(FAULTS) < 1 << FAULT_BITS
 CLAUSE_LIMIT = 1 << 24  # local clause ids of a run (a column each, no packing)
 # the lengths the columns of revisions 0001-0009 allowed (VARCHAR(n)); a longer text is stored wide, where the
 # database judges it as it always did (the views cast to these types, and PostgreSQL's cast would truncate)

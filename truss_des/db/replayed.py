@@ -15,7 +15,17 @@ from dataclasses import dataclass, field
 from sqlalchemy import Connection, bindparam, delete, func, select, update
 
 from truss_des.db.database import Database
-from truss_des.db.models import Deadlock, DeadlockWait, FiredRule, Iteration, Run, RuleStrength
+from truss_des.db.models import (
+    Deadlock,
+    DeadlocksWide,
+    DeadlockSnapshot,
+    DeadlockWait,
+    DeadlockWaitsWide,
+    FiredRule,
+    Iteration,
+    Run,
+    RuleStrength,
+)
 from truss_des.db.writer import DEADLOCK_COLUMNS, ITERATION_COLUMNS, WAIT_COLUMNS, write_entries
 from truss_des.errors import StoreError
 from truss_des.vocabulary import TraceLevel
@@ -103,8 +113,10 @@ def prepare_replay(conn: Connection, run_id: int, todo: list[int]) -> None:
 
     Nothing of another iteration is touched, and the fired rules of ``todo`` are checked to be still
     absent under the write lock (on PostgreSQL the run's row is locked: one replay of a run at a time)."""
-    its, heads, waits, fired = Iteration.__table__, Deadlock.__table__, DeadlockWait.__table__, FiredRule.__table__
-    runs = Run.__table__
+    its, fired, runs = Iteration.__table__, FiredRule.__table__, Run.__table__
+    # the deadlock rows are stored in these (the views deadlocks and deadlock_waits read them); the run's
+    # deadlock_texts stay: the rows written again are equal, so they use the same texts
+    stored = [DeadlockWaitsWide.__table__, DeadlocksWide.__table__, DeadlockSnapshot.__table__]
     conn.execute(select(runs.c.id).where(runs.c.id == run_id).with_for_update())
     present = conn.scalars(select(fired.c.iteration).where(
         fired.c.run_id == run_id, fired.c.iteration.between(todo[0], todo[-1])).group_by(fired.c.iteration))
@@ -113,7 +125,7 @@ def prepare_replay(conn: Connection, run_id: int, todo: list[int]) -> None:
                          "nothing was written, run the command again")
     for start in range(0, len(todo), 500):
         chunk = todo[start:start + 500]
-        for table, column in ((waits, waits.c.iteration), (heads, heads.c.iteration), (its, its.c.number)):
+        for table, column in (*((t, t.c.iteration) for t in stored), (its, its.c.number)):
             conn.execute(delete(table).where(table.c.run_id == run_id, column.in_(chunk)))
 
 
