@@ -9,7 +9,9 @@ PostgreSQL, where the table row counts and the schema must stay the same.
 
 from __future__ import annotations
 
+import csv
 import hashlib
+import io
 from pathlib import Path
 
 import pytest
@@ -121,7 +123,7 @@ def test_hostile_query_changes_nothing(stored, monkeypatch, sql, expected):
     assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
     if expected is ANSWERED:
         assert result.exit_code == 0, result.output
-        assert len(result.stdout.splitlines()) <= MAX_ROWS + 1  # header + rows
+        assert len(list(csv.reader(io.StringIO(result.stdout)))) <= MAX_ROWS + 1  # header + rows (a value may span lines)
     else:
         assert result.exit_code == 3, result.output
         assert expected in result.output
