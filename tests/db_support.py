@@ -50,6 +50,24 @@ def pg_schema_url() -> Iterator[URL]:
         admin.dispose()
 
 
+def migrate_to(url: URL | str, revision: str, down: bool = False) -> None:
+    """Upgrade (or, ``down``, downgrade) the database at ``url`` to schema ``revision`` with alembic: the
+    migration tests' way to stand a database at an old revision or to go back and forth."""
+    from alembic import command
+
+    from truss_des.db import migrate
+
+    engine = create_engine(url)
+    try:
+        with engine.connect() as connection:
+            config = migrate.alembic_config(connection)
+            (command.downgrade if down else command.upgrade)(config, revision)
+            if connection.in_transaction():
+                connection.commit()
+    finally:
+        engine.dispose()
+
+
 def backend_url(backend: str, tmp_path, request) -> str | URL:
     """A fresh database of ``backend`` ("sqlite": a file under ``tmp_path``; "postgresql": a private schema,
     dropped when the test ends): for tests parametrised over both, such as the migration round trips."""

@@ -13,7 +13,7 @@ import struct
 from pathlib import Path
 
 import pytest
-from db_support import backend_url, pg_url  # noqa: F401 - pg_url is a fixture
+from db_support import backend_url, migrate_to, pg_url  # noqa: F401 - pg_url is a fixture
 from sqlalchemy import create_engine, inspect, text
 
 from truss_des.config import build_config
@@ -165,25 +165,11 @@ def _old_table_rows(url) -> list[tuple]:
         engine.dispose()
 
 
-def _migrate(url, revision: str, down: bool = False) -> None:
-    from alembic import command
-
-    engine = create_engine(url)
-    try:
-        with engine.connect() as connection:
-            config = migrate.alembic_config(connection)
-            (command.downgrade if down else command.upgrade)(config, revision)
-            if connection.in_transaction():
-                connection.commit()
-    finally:
-        engine.dispose()
-
-
 def _round_trip(url) -> None:
     """At 0006 with rows: upgrade, the view equals the old table; downgrade, the table is back, the same."""
     before = _old_table_rows(url)
     assert before and any(row[9] is None for row in before)
-    _migrate(url, "head")
+    migrate_to(url, "head")
     assert view_rows(url) == before
     engine = create_engine(url)
     with engine.connect() as connection:
@@ -194,9 +180,9 @@ def _round_trip(url) -> None:
         for view in ("rule_usage", "firing_candidates", "deadlock_penalty", "rule_saturation"):
             connection.execute(text(f"SELECT count(*) FROM {view}")).scalar_one()
     engine.dispose()
-    _migrate(url, "0006", down=True)
+    migrate_to(url, "0006", down=True)
     assert _old_table_rows(url) == before
-    _migrate(url, "head")
+    migrate_to(url, "head")
     assert view_rows(url) == before
 
 
@@ -215,7 +201,7 @@ def test_the_migration_converts_a_stored_0006_file_and_back(tmp_path):
 
 def test_the_migration_converts_the_stored_rows_on_postgresql(pg_url):  # noqa: F811 - fixture
     """The same rows copied into a PostgreSQL database at revision 0006 (where -0.0 is kept as such)."""
-    _migrate(pg_url, "0006")
+    migrate_to(pg_url, "0006")
     source = sqlite3.connect(STORED_0006)
     runs = [r[0] for r in source.execute("SELECT id FROM runs ORDER BY id")]
     engine = create_engine(pg_url)

@@ -9,13 +9,12 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from db_support import backend_url, pg_url  # noqa: F401 - pg_url is a fixture
+from db_support import backend_url, migrate_to, pg_url  # noqa: F401 - pg_url is a fixture
 from sqlalchemy import create_engine, inspect, text
 
 from truss_des import vocabulary
 from truss_des.config import build_config
 from truss_des.db import compact_deadlocks as cd
-from truss_des.db import migrate
 from truss_des.db.database import Database
 from truss_des.db.merge import merge_run
 from truss_des.db.store import delete_run, open_store
@@ -186,20 +185,6 @@ def test_a_run_merged_from_a_worker_file_reads_the_same_and_deletes_whole(tmp_pa
 
 # -- the migration ---------------------------------------------------------------------------------------
 
-def _migrate(url, revision: str, down: bool = False) -> None:
-    from alembic import command
-
-    engine = create_engine(url)
-    try:
-        with engine.connect() as connection:
-            config = migrate.alembic_config(connection)
-            (command.downgrade if down else command.upgrade)(config, revision)
-            if connection.in_transaction():
-                connection.commit()
-    finally:
-        engine.dispose()
-
-
 def _add_edge_deadlocks(connection, run_id: int) -> None:
     """Two deadlocks at revision 0009 that no row holds (eleven HOSVs; a word outside the vocabulary)."""
     for number, waits in ((2000, [_wait(k) for k in range(11)]), (2001, [_wait(0, waiting_for="coffee")])):
@@ -226,7 +211,7 @@ def _round_trip(url) -> None:
     """At 0009 with rows: upgrade, the views equal the old tables; downgrade, the tables are back, the same."""
     before = _old_rows(url)
     assert len(before[0]) > 10 and len(before[1]) > 50
-    _migrate(url, "head")
+    migrate_to(url, "head")
     assert (rows(url, "deadlocks", HEAD_KEY), rows(url, "deadlock_waits", WAIT_KEY)) == before
     engine = create_engine(url)
     with engine.connect() as connection:
@@ -237,9 +222,9 @@ def _round_trip(url) -> None:
         assert connection.execute(text("SELECT count(*) FROM deadlock_waits_wide")).scalar_one() == 12
         connection.execute(text("SELECT count(*) FROM deadlock_kinds")).scalar_one()
     engine.dispose()
-    _migrate(url, "0009", down=True)
+    migrate_to(url, "0009", down=True)
     assert _old_rows(url) == before
-    _migrate(url, "head")
+    migrate_to(url, "head")
     assert (rows(url, "deadlocks", HEAD_KEY), rows(url, "deadlock_waits", WAIT_KEY)) == before
 
 
@@ -248,7 +233,7 @@ def test_the_migration_converts_a_stored_file_and_back(tmp_path):
     db = tmp_path / "old.db"
     shutil.copy(STORED_0006, db)
     url = f"sqlite:///{db}"
-    _migrate(url, "0009")
+    migrate_to(url, "0009")
     engine = create_engine(url)
     with engine.begin() as connection:
         _add_edge_deadlocks(connection, 1)
@@ -260,8 +245,8 @@ def test_the_migration_converts_the_stored_rows_on_postgresql(pg_url, tmp_path):
     """The same deadlocks copied into a PostgreSQL database at revision 0009."""
     db = tmp_path / "old.db"
     shutil.copy(STORED_0006, db)
-    _migrate(f"sqlite:///{db}", "0009")
-    _migrate(pg_url, "0009")
+    migrate_to(f"sqlite:///{db}", "0009")
+    migrate_to(pg_url, "0009")
     source = sqlite3.connect(db)
     engine = create_engine(pg_url)
     with engine.begin() as connection:
