@@ -107,6 +107,16 @@ def test_what_no_row_holds_is_stored_wide_whole_and_its_texts_are_not_kept(head,
     assert out.wide_heads == [head] and out.wide_waits == waits
 
 
+def test_a_repeated_wait_reuses_its_code_but_only_for_the_same_types():
+    """The code cache gives a repeated wait its code; a float equal to a cached int is not taken for it."""
+    texts = cd.RunTexts()
+    first = cd.encode([_head()], [_wait(0)], lambda run: texts)
+    again = cd.encode([_head(iteration=5)], [_wait(0, iteration=5)], lambda run: texts)
+    assert again.snapshots[0][6] == first.snapshots[0][6] and again.texts == []
+    floated = cd.encode([_head(iteration=6)], [_wait(0, iteration=6, position=3.0)], lambda run: texts)
+    assert floated.snapshots == [] and len(floated.wide_waits) == 1
+
+
 def test_a_wait_without_its_deadlock_is_an_error():
     with pytest.raises(ValueError, match="waits without their deadlock"):
         cd.encode([_head(iteration=5)], [_wait(0)], lambda run: cd.RunTexts())

@@ -97,6 +97,9 @@ class RunTexts:
 
     ids: dict[tuple[int, str], int] = field(default_factory=dict)
     next_local: list[int] = field(default_factory=lambda: [1] * TAGS)
+    # a wait's fields (all but run, iteration and HOSV) -> its code, for waits of committed rows: four in five
+    # waits of a run repeat one seen before, and a look-up is far cheaper than encoding
+    codes: dict[tuple, int] = field(default_factory=dict)
 
     @property
     def size(self) -> int:
@@ -125,6 +128,7 @@ class _Pending:
         self.texts = texts
         self.new: dict[tuple[int, str], int] = {}
         self.next_local = list(texts.next_local)
+        self.codes: dict[tuple, int] = {}
 
     def local(self, tag: int, text: str | None, limit: int) -> int:
         if text is None:
@@ -146,6 +150,7 @@ class _Pending:
             self.texts.ids[(tag, text)] = local
             out.append((run_id, local * TAGS + tag, text))
         self.texts.next_local = self.next_local
+        self.texts.codes.update(self.codes)
 
 
 def _code(values: Sequence, value, offset: int = 1) -> int:
@@ -174,8 +179,12 @@ def _small(value, offset: int, bits: int, nullable: bool) -> int:
 
 def wait_code(wait: Sequence, pending: _Pending) -> int:
     """The code of one ``deadlock_waits`` row (``WAIT_COLUMNS`` order); raises :class:`DoesNotFit`."""
-    (_run, _iteration, _hosv, position, location, place, holding, task, waiting_for, target, since,
-     blocked_by, fault) = wait
+    fields = tuple(wait[3:])
+    key = (fields, tuple(map(type, fields)))  # typed: 1.0 == 1 == True, but only an int comes back as it was
+    known = pending.texts.codes.get(key)
+    if known is not None:
+        return known
+    position, location, place, holding, task, waiting_for, target, since, blocked_by, fault = fields
     if place is None:
         raise DoesNotFit
     code = (_small(location, 0, LOCATION_BITS, False) << LOCATION_SHIFT
@@ -186,6 +195,7 @@ def wait_code(wait: Sequence, pending: _Pending) -> int:
             | _small(since, 1, SINCE_BITS, True) << SINCE_SHIFT)
     for (tag, shift, bits), text in zip(TEXT_FIELDS, (place, task, target, blocked_by)):
         code |= pending.local(tag, text, 1 << bits) << shift
+    pending.codes[key] = code
     return code
 
 
