@@ -2,10 +2,10 @@
 
 A run stored at trace level ``iterations`` keeps every deadlock with a snapshot of every HOSV (where it
 was, what it held, what it waited for, for whom) and a sentence of evidence. As readable text, one row per
-HOSV, these were nearly all of such a database (~0.45 MB a run of the paper preset: ``deadlock_waits``
-~330 bytes per deadlock and HOSV with its index, ``deadlocks`` ~250 bytes, mostly the sentence). Most of
-it repeats within a run, so from schema revision 0010 a deadlock is stored as one row of
-``deadlock_snapshots``:
+HOSV, these were nearly all of such a database (the paper preset: 59.6 of its 69.7 MB, ~0.4 MB a run;
+``deadlock_waits`` ~84 bytes per HOSV and deadlock with its index, ``deadlocks`` ~270 bytes, mostly the
+sentence). Most of it repeats within a run, so from schema revision 0010 a deadlock is stored as one row
+of ``deadlock_snapshots`` (~160 bytes with its share of the texts):
 
 * **One integer per HOSV** (:func:`wait_code`), in columns ``w0`` .. ``w9`` (the HOSV is the column):
   position, location, the beam held, what it waits for, since when, its fault, and the four text fields
