@@ -15,8 +15,8 @@ import typer
 
 from truss_des.cli.common import DEFAULT_DB, fail, parse_db, user_errors
 from truss_des.cli.output import print_json
+from truss_des.db.models import RUN_STATUSES as STATUSES  # not db.runs: the CLI starts faster
 from truss_des.errors import EXIT_USAGE
-from truss_des.db.models import RUN_STATUSES as STATUSES
 from truss_des.vocabulary import METHODS
 
 

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from itertools import groupby
 
 SNAPSHOTS_TABLE = "deadlock_snapshots"
 TEXTS_TABLE = "deadlock_texts"
@@ -215,11 +214,13 @@ def snapshot_row(head: Sequence, waits: Sequence[Sequence], pending: _Pending) -
 
 
 def encode(heads: Iterable[Sequence], waits: Iterable[Sequence], texts_of) -> Encoded:
-    """Deadlock rows and their wait rows (today's columns; each deadlock's waits together) as compact rows.
+    """Deadlock rows and their wait rows (today's columns; in any order) as compact rows.
 
     ``texts_of(run_id)`` gives the run's :class:`RunTexts` as stored; it is asked once per run and then
     updated here, so the caller must store ``texts`` with the rows."""
-    by_deadlock = {key: list(group) for key, group in groupby(waits, key=lambda w: (w[0], w[1]))}
+    by_deadlock: dict[tuple[int, int], list[Sequence]] = {}
+    for wait in waits:
+        by_deadlock.setdefault((wait[0], wait[1]), []).append(wait)
     dictionaries: dict[int, RunTexts] = {}
     out = Encoded()
     for head in heads:
