@@ -164,7 +164,8 @@ FAST: dict[str, frozenset[str] | None] = {
     "test_db_query.py": None,
     "test_db_docs.py": None,
     "test_db_compact.py": frozenset({  # the encoder and the query plan; the round trips take seconds
-        "test_a_firing_and_its_next_share_a_row_and_ids_follow_first_occurrence",
+        "test_four_consecutive_firings_of_an_hosv_share_a_row_and_ids_follow_first_occurrence",
+        "test_a_firing_no_code_holds_ends_its_chain",
         "test_what_no_code_holds_is_stored_wide_and_known_values_keep_their_ids",
         "test_one_iteration_is_fetched_through_the_key_of_both_tables",
     }),

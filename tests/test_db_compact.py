@@ -76,17 +76,47 @@ def _columns(rows: list[tuple]) -> tuple[tuple, ...]:
     return tuple(zip(*rows))
 
 
-def test_a_firing_and_its_next_share_a_row_and_ids_follow_first_occurrence():
-    """Firings 1 and 2 of an HOSV fill one row, 3 is alone; new strengths get ids 2, 3, ... as first met."""
-    rows = [(0, 1, 0, 0, 0, 0, 0, 4, 1, True, 1, 0.5, 1.0, 1.0),
-            (0, 2, 1, 1, 1, 0, 0, 4, 1, True, 2, 0.25, -0.5, 0.0),
-            (0, 3, 2, 1, 1, 0, 0, 5, 1, False, 2, 0.5, 0.125, 0.625)]
+def _firing(order: int, hosv: int = 0, position: int = 1, strength: float = 0.5) -> tuple:
+    """A firing (the trace's columns) that a code holds: strength_after = before + delta."""
+    return (hosv, order, order - 1, 1, 0, 0, 0, 4, 1, True, position, strength, 0.25, strength + 0.25)
+
+
+def test_four_consecutive_firings_of_an_hosv_share_a_row_and_ids_follow_first_occurrence():
+    """Firings 1-4 of HOSV 0 fill one row, 5 and 6 the next (its last two slots NULL), HOSV 1's firing a row of
+    its own; the rows come in key order; new strengths get ids 2, 3, ... in the order they are first met."""
+    rows = [_firing(k, strength=0.5 if k % 2 else 0.125) for k in range(1, 7)] + [_firing(1, hosv=1, position=9)]
     encoded = compact.encode(7, [(3, _columns(rows))], compact.RunValues())
-    assert [r[:2] for r in encoded.compact] == [(7, 3), (7, 3)]
-    assert [(r[4] is None, r[5] is None) for r in encoded.compact] == [(False, False), (True, True)]
-    assert encoded.strengths == [(7, 2, 0.5), (7, 3, 0.25)]
-    assert encoded.deltas == [(7, 2, -0.5), (7, 3, 0.125)]
+    table = list(encoded.compact)
+    assert [r[:2] for r in table] == [(7, 3)] * 3
+    assert [r[2] for r in table] == sorted(r[2] for r in table)  # key order
+    by_first = {(r[2] >> compact.ORDER_BITS & 63, r[2] & 1023): r for r in table}  # (hosv, order_i) of code1
+    assert sorted(by_first) == [(0, 1), (0, 5), (1, 1)]
+    assert [v is None for v in by_first[0, 1][4:]] == [False] * 6
+    assert [v is None for v in by_first[0, 5][4:]] == [False, False, True, True, True, True]
+    assert [v is None for v in by_first[1, 1][4:]] == [True] * 6
+    assert [by_first[0, 1][k] for k in (3, 5, 7, 9)] == [2, 3, 2, 3] and by_first[0, 5][3] == 2
+    assert encoded.strengths == [(7, 2, 0.5), (7, 3, 0.125)]
+    assert encoded.deltas == [(7, 2, 0.25)]
     assert encoded.wide == []
+
+
+def test_a_firing_no_code_holds_ends_its_chain():
+    """A firing stored wide splits its HOSV's firings: the next one starts a row of its own."""
+    rows = [_firing(1), _firing(2), _firing(3, position=40), _firing(4), _firing(5)]
+    encoded = compact.encode(1, [(1, _columns(rows))], compact.RunValues())
+    assert [(r[2] & 1023, sum(v is not None for v in r[2::2])) for r in encoded.compact] == [(1, 2), (4, 2)]
+    assert encoded.wide == [(1, 1, *rows[2])]
+
+
+@pytest.mark.parametrize("per_row", [2, 3, 4])
+def test_rows_regrouped_from_another_layout_equal_rows_written_in_it(per_row):
+    """The migrations' regroup gives the rows the encoder writes at that layout, for simulated iterations."""
+    records, _ = learn(build_config(CONFIGS[1]))
+    blocks = [(record.number, record.fired_columns) for record in records]
+    written = {k: list(compact.encode(5, blocks, compact.RunValues(), per_row=k).compact) for k in (2, per_row)}
+    assert list(compact.regroup(written[2], 2, per_row)) == written[per_row]
+    assert list(compact.regroup(written[per_row], per_row, 2)) == written[2]
+    assert len(written[per_row]) < len(written[2]) or per_row == 2
 
 
 def test_what_no_code_holds_is_stored_wide_and_known_values_keep_their_ids():
@@ -119,7 +149,7 @@ def test_one_iteration_is_fetched_through_the_key_of_both_tables(tmp_path):
     with sqlite3.connect(db) as connection:
         plan = " ".join(row[3] for row in connection.execute(
             "EXPLAIN QUERY PLAN SELECT * FROM fired_rules WHERE run_id = 1 AND iteration = 2"))
-    assert plan.count("USING PRIMARY KEY (run_id=? AND iteration=?)") == 3, plan
+    assert plan.count("USING PRIMARY KEY (run_id=? AND iteration=?)") == 1 + compact.FIRINGS_PER_ROW, plan
     assert "SCAN" not in plan.replace("SCAN fired_rules", "")
 
 
@@ -228,3 +258,26 @@ def test_the_migration_converts_the_stored_rows_on_postgresql(pg_url):  # noqa: 
     source.close()
     assert any(row[13:] == (("float", struct.pack("<d", -0.0).hex()),) * 3 for row in _old_table_rows(pg_url))
     _round_trip(pg_url)
+
+
+def test_revision_0011_regroups_four_firings_a_row_and_back_to_the_same_rows(tmp_path):
+    """0010 -> 0011 halves fired_compact's rows, the view unchanged; 0011 -> 0010 gives back 0010's rows exactly."""
+    db = tmp_path / "old.db"
+    shutil.copy(STORED_0006, db)
+    url = f"sqlite:///{db}"
+    migrate_to(url, "0010")
+    columns = ", ".join(compact.compact_columns(2))
+    with sqlite3.connect(db) as connection:
+        at_0010 = connection.execute(f"SELECT {columns} FROM fired_compact ORDER BY run_id, iteration, code1").fetchall()
+    trace = view_rows(url)
+    migrate_to(url, "0011")
+    assert view_rows(url) == trace
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("SELECT count(*) FROM fired_compact").fetchone()[0] < 0.6 * len(at_0010)
+        assert connection.execute("SELECT count(*) FROM fired_compact WHERE code4 IS NOT NULL").fetchone()[0]
+    migrate_to(url, "0010", down=True)
+    with sqlite3.connect(db) as connection:
+        assert [row[1] for row in connection.execute("PRAGMA table_info(fired_compact)")] == columns.split(", ")
+        assert connection.execute(f"SELECT {columns} FROM fired_compact ORDER BY run_id, iteration, code1").fetchall() \
+            == at_0010
+    assert view_rows(url) == trace

@@ -9,7 +9,8 @@ firing no code can hold as it was in ``fired_rules_wide`` (the old table's colum
 audit, the report and the mechanism views read it unchanged.
 
 Upgrade converts every stored row, run by run, with the writer's own encoder (so a converted database
-is the same as one written at this revision), then drops the old table. The views that read
+is the same as one written at this revision), then drops the old table. The encoder and the view are
+asked for this revision's two firings a row (``per_row=2``): revision 0011 made it four. The views that read
 ``fired_rules`` (rule_usage of 0002, the mechanism views of 0006) are dropped first and created again
 with the same text over the view: PostgreSQL does not let a table go while views depend on it.
 Downgrade restores the table ``fired_rules`` with the rows the view shows, constraint names included.
@@ -39,6 +40,8 @@ branch_labels = None
 depends_on = None
 
 OLD_TABLE = "fired_rules_0006"  # the restored table's name until the view is gone (downgrade)
+PER_ROW = 2  # firings a row of fired_compact at this revision
+COMPACT_COLUMNS = compact.compact_columns(PER_ROW)
 
 
 def _views_over_fired_rules() -> dict[str, str]:
@@ -135,10 +138,10 @@ def _convert(connection: sa.Connection) -> int:
             continue
         blocks = [(number, tuple(zip(*[tuple(r)[2:] for r in group])))
                   for number, group in groupby(rows, key=lambda r: r[1])]
-        encoded = compact.encode(run_id, blocks, compact.RunValues())
+        encoded = compact.encode(run_id, blocks, compact.RunValues(), per_row=PER_ROW)
         bulk_insert(connection, "strength_values", compact.VALUE_COLUMNS, encoded.strengths)
         bulk_insert(connection, "delta_values", compact.VALUE_COLUMNS, encoded.deltas)
-        bulk_insert(connection, "fired_compact", compact.COMPACT_COLUMNS, encoded.compact)
+        bulk_insert(connection, "fired_compact", COMPACT_COLUMNS, encoded.compact)
         bulk_insert(connection, "fired_rules_wide", compact.WIDE_COLUMNS, encoded.wide)
         converted += len(rows)
     return converted
@@ -150,7 +153,7 @@ def upgrade() -> None:
     _create_compact_tables()
     _convert(op.get_bind())
     op.drop_table("fired_rules")
-    op.execute(f"CREATE VIEW fired_rules AS {compact.view_sql()}")
+    op.execute(f"CREATE VIEW fired_rules AS {compact.view_sql(PER_ROW)}")
     _create_views(views)
 
 

@@ -65,7 +65,17 @@ _ZERO_BITS, _ONE_BITS = 0, int(np.array(1.0).view(np.int64))
 
 COMPACT_TABLE, WIDE_TABLE = "fired_compact", "fired_rules_wide"
 STRENGTHS_TABLE, DELTAS_TABLE = "strength_values", "delta_values"
-COMPACT_COLUMNS = ("run_id", "iteration", "code1", "before1", "code2", "before2")
+# firings a row of fired_compact holds at most: four since schema revision 0011 (two in 0007-0010)
+FIRINGS_PER_ROW = 4
+
+
+def compact_columns(per_row: int = FIRINGS_PER_ROW) -> tuple[str, ...]:
+    """``fired_compact``'s columns when a row holds up to ``per_row`` firings: the key, then each firing's
+    code and strength id (``code1, before1, code2, before2, ...``)."""
+    return ("run_id", "iteration", *(f"{name}{k}" for k in range(1, per_row + 1) for name in ("code", "before")))
+
+
+COMPACT_COLUMNS = compact_columns()
 VALUE_COLUMNS = ("run_id", "id", "value")
 
 
@@ -116,27 +126,43 @@ class RunValues:
 
 
 class CompactRows(Sequence):
-    """The ``fired_compact`` rows of one batch, held as one ``(rows, 6)`` array of Python objects (ints and
-    None) in :data:`COMPACT_COLUMNS` order; a sequence of row tuples to anyone who reads it.
+    """The ``fired_compact`` rows of one batch, held as one ``(rows, columns)`` int64 array in
+    :data:`COMPACT_COLUMNS` order and a mask of the cells that are NULL; a sequence of row tuples (ints and
+    None) to anyone who reads it.
 
     Why an array: the writer sends rows to the database as multi-row statements, whose parameters are the
     values of ``k`` rows in one flat list, and :meth:`statements` cuts those straight out of the array
-    (a reshape). Zipping the default run's ~100 000 rows into tuples and flattening them again took
-    ~45 ms of CPU, the array and its reshape ~15 ms."""
+    (a reshape and one ``tolist``), then puts the few NULLs in. Zipping the default run's ~100 000 rows
+    into tuples and flattening them again took ~45 ms of CPU; an array of Python objects ~15 ms, and
+    converting its int64 cells into objects was most of that."""
 
-    def __init__(self, table: np.ndarray) -> None:
+    def __init__(self, table: np.ndarray, nulls: np.ndarray | None = None) -> None:
         self.table = table
+        self.nulls = nulls if nulls is not None and nulls.any() else None
 
     def __len__(self) -> int:
         return len(self.table)
 
+    def _rows(self, start: int, stop: int) -> list[list]:
+        rows = self.table[start:stop].tolist()
+        if self.nulls is not None:
+            width = self.table.shape[1]
+            for cell in np.flatnonzero(self.nulls[start:stop].ravel()).tolist():
+                rows[cell // width][cell % width] = None
+        return rows
+
     def __getitem__(self, index):
         if isinstance(index, slice):
-            return [tuple(row) for row in self.table[index].tolist()]
-        return tuple(self.table[index].tolist())
+            start, stop, step = index.indices(len(self))
+            return [tuple(row) for row in self._rows(start, stop)[::step]] if start < stop else []
+        if index < 0:
+            index += len(self)
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        return tuple(self._rows(index, index + 1)[0])
 
     def __iter__(self) -> Iterator[tuple]:
-        return map(tuple, self.table.tolist())
+        return map(tuple, self._rows(0, len(self)))
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Sequence) and list(self) == list(other)
@@ -150,7 +176,17 @@ class CompactRows(Sequence):
         k = max(1, rows_per_statement)
         whole = len(self.table) - len(self.table) % k if k > 1 else 0
         width = self.table.shape[1]
-        return self.table[:whole].reshape(-1, k * width).tolist(), self.table[whole:].tolist()
+        flat = self.table[:whole].reshape(-1, k * width).tolist()
+        rest = self.table[whole:].tolist()
+        if self.nulls is not None:
+            cells = np.flatnonzero(self.nulls.ravel())
+            split = int(np.searchsorted(cells, whole * width))
+            size = k * width
+            for cell in cells[:split].tolist():
+                flat[cell // size][cell % size] = None
+            for cell in (cells[split:] - whole * width).tolist():
+                rest[cell // width][cell % width] = None
+        return flat, rest
 
 
 @dataclass
@@ -194,9 +230,11 @@ def _packer(length: int):
     return struct.Struct(f"={length}d").pack
 
 
-def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: RunValues) -> Encoded:
+def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: RunValues,
+           per_row: int = FIRINGS_PER_ROW) -> Encoded:
     """The fired rules of some iterations of one run (``(number, fired_columns)`` each, the trace's
-    columns in :data:`truss_des.sim.records.FIRED_COLUMNS` order) as compact, wide and dictionary rows.
+    columns in :data:`truss_des.sim.records.FIRED_COLUMNS` order) as compact, wide and dictionary rows,
+    up to ``per_row`` firings a compact row (revision 0007's migration asks for its two).
 
     New dictionary values are added to ``values`` and returned in ``strengths``/``deltas`` (their rows)."""
     blocks = [(number, columns) for number, columns in blocks if columns and columns[0]]
@@ -233,26 +271,7 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
             | (performed << PERFORMED_SHIFT) | (position << POSITION_SHIFT) | (rule << RULE_SHIFT)
             | (delta_id << DELTA_SHIFT) | (kind << KIND_SHIFT))
 
-    # a firing with an odd order_i takes its HOSV's next firing into its row when both fit
-    pair = np.zeros(n, dtype=bool)
-    if n > 1:
-        pair[:-1] = (fits[:-1] & fits[1:] & (order[:-1] % 2 == 1) & (order[1:] == order[:-1] + 1)
-                     & (hosv[1:] == hosv[:-1]) & (iteration[1:] == iteration[:-1]))
-    second = np.zeros(n, dtype=bool)
-    second[1:] = pair[:-1]
-    first = np.flatnonzero(fits & ~second)
-    paired = pair[first]
-    partner = np.minimum(first + 1, n - 1)
-    code1 = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
-    table = np.empty((len(first), len(COMPACT_COLUMNS)), dtype=object)  # int64 -> object: Python ints
-    table[:, 0] = int(run_id)
-    table[:, 1] = iteration[first]
-    table[:, 2] = code1
-    table[:, 3] = before_id[first]
-    table[:, 4] = code[partner]
-    table[:, 5] = before_id[partner]
-    table[~paired, 4:] = None  # one row in ~40 holds a single firing
-    compact = CompactRows(table)
+    compact = rows_of_firings(run_id, iteration, hosv, order, code, before_id, fits, per_row)
 
     wide: list[tuple] = []
     if not fits.all():
@@ -262,6 +281,62 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
     deltas = [(run_id, ident, value) for ident, value in values.deltas.new]
     values.strengths.new, values.deltas.new = [], []
     return Encoded(compact, wide, strengths, deltas)
+
+
+def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order: np.ndarray, code: np.ndarray,
+                    before: np.ndarray, fits: np.ndarray, per_row: int = FIRINGS_PER_ROW) -> CompactRows:
+    """The ``fired_compact`` rows of firings given in trace order (by iteration, HOSV, ``order_i``), as
+    int64 arrays: each firing's code, ``strength_before`` id and whether a code holds it at all (``fits``).
+
+    A row holds up to ``per_row`` consecutive firings of one HOSV in one iteration (``order_i``, ``+ 1``,
+    ...): a chain of such firings that all fit is cut into rows of ``per_row``, its last row holding the
+    rest (its empty slots NULL). The first firing's code carries its HOSV and ``order_i``, which makes it
+    the row's key. The rows are returned in key order, so an insert only ever appends to the b-tree
+    (measured: about a sixth fewer instructions for SQLite's insert than the trace's own order)."""
+    n = len(code)
+    index = np.arange(n)
+    follows = np.zeros(n, dtype=bool)  # the firing goes on the chain of the one before it
+    follows[1:] = (fits[1:] & fits[:-1] & (order[1:] == order[:-1] + 1) & (hosv[1:] == hosv[:-1])
+                   & (iteration[1:] == iteration[:-1]))
+    chain_start = np.maximum.accumulate(np.where(follows, 0, index))
+    slot = (index - chain_start) % per_row
+    opens = fits & (slot == 0)  # the firing a row starts with
+    first = np.flatnonzero(opens)
+    row = np.cumsum(opens) - 1  # a placed firing's row: the last row opened at or before it
+    table = np.zeros((len(first), 2 + 2 * per_row), dtype=np.int64)
+    nulls = np.ones(table.shape, dtype=bool)
+    nulls[:, :4] = False
+    table[:, 0] = run_id
+    table[:, 1] = iteration[first]
+    table[:, 2] = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
+    table[:, 3] = before[first]
+    rest = np.flatnonzero(fits & (slot > 0))
+    cells, at = row[rest], 2 + 2 * slot[rest]
+    table[cells, at], table[cells, at + 1] = code[rest], before[rest]
+    nulls[cells, at] = nulls[cells, at + 1] = False
+    in_key_order = np.lexsort((table[:, 2], table[:, 1]))
+    return CompactRows(table[in_key_order], nulls[in_key_order])
+
+
+def regroup(rows: Sequence[Sequence[int | None]], from_per_row: int, to_per_row: int) -> CompactRows:
+    """``fired_compact`` rows of one run written ``from_per_row`` firings a row, as ``to_per_row`` a row
+    (the migrations between layouts): the firings are read back from the codes, never decoded further."""
+    if not rows:
+        return CompactRows(np.zeros((0, 2 + 2 * to_per_row), dtype=np.int64))
+    cells = np.array([[-1 if v is None else v for v in r] for r in rows], dtype=np.int64)
+    present = np.array([[v is not None for v in r] for r in rows], dtype=bool)
+    key = cells[:, 2]
+    parts = []  # (iteration, hosv, order, code, before) of the firings in each slot
+    for k in range(from_per_row):
+        here = present[:, 2 + 2 * k]
+        code = (key >> KEY_BITS) if k == 0 else cells[:, 2 + 2 * k]
+        parts.append(np.stack([cells[:, 1], (key >> ORDER_BITS) & ((1 << HOSV_BITS) - 1),
+                               (key & ((1 << ORDER_BITS) - 1)) + k, code, cells[:, 3 + 2 * k]])[:, here])
+    iteration, hosv, order, code, before = np.concatenate(parts, axis=1)
+    trace_order = np.lexsort((order, hosv, iteration))
+    iteration, hosv, order, code, before = (a[trace_order] for a in (iteration, hosv, order, code, before))
+    return rows_of_firings(int(cells[0, 0]), iteration, hosv, order, code, before,
+                           np.ones(len(code), dtype=bool), to_per_row)
 
 
 # -- decoding, in SQL -----------------------------------------------------------------------------
@@ -308,11 +383,12 @@ def _firing(code: str, before: str, order: str) -> str:
     ])
 
 
-def view_sql() -> str:
-    """The body of the view ``fired_rules``: today's sixteen columns over the compact and the wide table."""
+def view_sql(per_row: int = FIRINGS_PER_ROW) -> str:
+    """The body of the view ``fired_rules``: today's sixteen columns over the compact and the wide table,
+    one branch for each of a compact row's ``per_row`` firings."""
     order1 = f"(c.code1 & {(1 << ORDER_BITS) - 1})"
-    return (f"SELECT {', '.join(WIDE_COLUMNS)} FROM {WIDE_TABLE}\n"
-            f"UNION ALL\nSELECT {_firing(f'(c.code1 >> {KEY_BITS})', 'c.before1', order1)}\n"
-            f"    FROM {COMPACT_TABLE} c\n"
-            f"UNION ALL\nSELECT {_firing('c.code2', 'c.before2', f'{order1} + 1')}\n"
-            f"    FROM {COMPACT_TABLE} c WHERE c.code2 IS NOT NULL")
+    branches = [f"SELECT {', '.join(WIDE_COLUMNS)} FROM {WIDE_TABLE}",
+                f"SELECT {_firing(f'(c.code1 >> {KEY_BITS})', 'c.before1', order1)}\n    FROM {COMPACT_TABLE} c"]
+    branches += [f"SELECT {_firing(f'c.code{k}', f'c.before{k}', f'{order1} + {k - 1}')}\n"
+                 f"    FROM {COMPACT_TABLE} c WHERE c.code{k} IS NOT NULL" for k in range(2, per_row + 1)]
+    return "\nUNION ALL\n".join(branches)

@@ -12,6 +12,7 @@ revision) is refused and left untouched.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from importlib.resources import files
 
 from alembic import command
@@ -40,8 +41,13 @@ def script() -> ScriptDirectory:
     return ScriptDirectory.from_config(alembic_config())
 
 
+@lru_cache(maxsize=1)
 def head() -> str:
-    """The newest revision this package knows."""
+    """The newest revision this package knows.
+
+    Kept for the life of the process: alembic finds it by loading and compiling every migration file, ~20 ms
+    that every store opened would pay again (a sweep worker opens one for each run), and the package's
+    migrations do not change under a running process."""
     return script().get_current_head()
 
 
@@ -59,10 +65,9 @@ def state(connection: Connection) -> str:
     revision = current(connection)
     if revision is None:
         return "empty" if tables == {VERSION_TABLE} else "foreign"
-    scripts = script()
-    if revision == scripts.get_current_head():
+    if revision == head():
         return "head"
-    known = {rev.revision for rev in scripts.walk_revisions()}
+    known = {rev.revision for rev in script().walk_revisions()}
     return "old" if revision in known else "new"
 
 

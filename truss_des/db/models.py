@@ -6,8 +6,8 @@ SQLite or PostgreSQL, every constraint named by one naming convention (so migrat
 them on both backends), and codes that follow the paper (actions 0-3, locations 0-3).
 
 ``fired_rules`` is the big relation (one row per rule firing, millions per sweep). Since revision
-0007 it is a view over ``fired_compact``, which stores two firings a row as a few small integers
-(:mod:`truss_des.db.compact`, ~14 bytes a firing on SQLite instead of ~43), with the strengths exactly
+0007 it is a view over ``fired_compact``, which stores up to four firings a row (two before revision 0011)
+as a few small integers (:mod:`truss_des.db.compact`, ~12 bytes a firing on SQLite instead of ~43), with the strengths exactly
 in per-run dictionaries (``strength_values``, ``delta_values``). The compact table's primary key
 ``(run_id, iteration, code1)`` is also the index that fetches one iteration's trace; on SQLite the
 tables are ``WITHOUT ROWID`` so rows are stored clustered by that key, with no second b-tree to
@@ -200,7 +200,7 @@ class FiredRule(FiredColumns, ViewBase):
     """One rule firing of one HOSV, with the strength update it received at the iteration's end.
 
     A view since revision 0007 (:mod:`truss_des.db.compact`): the rows are stored as codes in
-    ``fired_compact`` (two firings a row) and, the rare firing a code cannot hold, in
+    ``fired_compact`` (up to four firings a row) and, the rare firing a code cannot hold, in
     ``fired_rules_wide``; the view decodes them into these sixteen columns, the table's of before."""
 
     __tablename__ = "fired_rules"
@@ -223,11 +223,13 @@ class FiredRuleWide(FiredColumns, Base):
 
 
 class FiredCompact(Base):
-    """Up to two firings of one HOSV (``order_i`` and ``order_i + 1``) as codes (:mod:`truss_des.db.compact`).
+    """Up to four consecutive firings of one HOSV (``order_i`` to ``order_i + 3``) as codes
+    (:mod:`truss_des.db.compact`; two a row in revisions 0007-0010, ``code3`` to ``before4`` came in 0011).
 
-    ``code1`` holds the first firing, its HOSV and order (unique in the iteration: the key); ``code2``
-    the next firing, NULL when the row holds one; ``before1``/``before2`` their ``strength_before`` as
-    ids in the run's ``strength_values``. ``WITHOUT ROWID`` on SQLite: the rows are the key's b-tree."""
+    ``code1`` holds the first firing, its HOSV and order (unique in the iteration: the key); ``code2`` to
+    ``code4`` the next ones, NULL past the last firing the row holds; ``before1`` to ``before4`` their
+    ``strength_before`` as ids in the run's ``strength_values``. ``WITHOUT ROWID`` on SQLite: the rows are the
+    key's b-tree."""
 
     __tablename__ = "fired_compact"
     __table_args__ = (
@@ -243,6 +245,10 @@ class FiredCompact(Base):
     before1: Mapped[int] = mapped_column(Integer)
     code2: Mapped[int | None] = mapped_column(BigInteger)
     before2: Mapped[int | None] = mapped_column(Integer)
+    code3: Mapped[int | None] = mapped_column(BigInteger)
+    before3: Mapped[int | None] = mapped_column(Integer)
+    code4: Mapped[int | None] = mapped_column(BigInteger)
+    before4: Mapped[int | None] = mapped_column(Integer)
 
 
 class StrengthValue(Base):
