@@ -294,26 +294,27 @@ def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order:
     the row's key. The rows are returned in key order, so an insert only ever appends to the b-tree
     (measured: about a sixth fewer instructions for SQLite's insert than the trace's own order)."""
     n = len(code)
-    index = np.arange(n)
     follows = np.zeros(n, dtype=bool)  # the firing goes on the chain of the one before it
     follows[1:] = (fits[1:] & fits[:-1] & (order[1:] == order[:-1] + 1) & (hosv[1:] == hosv[:-1])
                    & (iteration[1:] == iteration[:-1]))
-    chain_start = np.maximum.accumulate(np.where(follows, 0, index))
-    slot = (index - chain_start) % per_row
-    opens = fits & (slot == 0)  # the firing a row starts with
-    first = np.flatnonzero(opens)
-    row = np.cumsum(opens) - 1  # a placed firing's row: the last row opened at or before it
+    index = np.arange(n)
+    starts = np.flatnonzero(~follows)  # each chain's first firing (a firing no code holds is a chain alone)
+    lengths = np.diff(np.append(starts, n))
+    slot = index - np.repeat(starts, lengths)  # place on its chain, from 0
+    left = np.repeat(starts + lengths, lengths) - index  # firings from this one to its chain's end
+    first = np.flatnonzero(fits & (slot % per_row == 0))  # the firings rows start with
+    count = np.minimum(left[first], per_row)  # a row holds first, first + 1, ... first + count - 1
     table = np.zeros((len(first), 2 + 2 * per_row), dtype=np.int64)
-    nulls = np.ones(table.shape, dtype=bool)
-    nulls[:, :4] = False
+    nulls = np.zeros(table.shape, dtype=bool)
     table[:, 0] = run_id
     table[:, 1] = iteration[first]
     table[:, 2] = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
     table[:, 3] = before[first]
-    rest = np.flatnonzero(fits & (slot > 0))
-    cells, at = row[rest], 2 + 2 * slot[rest]
-    table[cells, at], table[cells, at + 1] = code[rest], before[rest]
-    nulls[cells, at] = nulls[cells, at + 1] = False
+    for k in range(1, per_row):
+        held = count > k
+        table[held, 2 + 2 * k] = code[first[held] + k]
+        table[held, 3 + 2 * k] = before[first[held] + k]
+        nulls[~held, 2 + 2 * k:4 + 2 * k] = True
     in_key_order = np.lexsort((table[:, 2], table[:, 1]))
     return CompactRows(table[in_key_order], nulls[in_key_order])
 
