@@ -4,14 +4,20 @@ nothing, and the size of what each level stores.
     python benchmarks/bench_trace_levels.py                    # the paper preset (150 runs), 2 workers
     python benchmarks/bench_trace_levels.py --preset smoke     # a quick look
     python benchmarks/bench_trace_levels.py --levels full      # only some levels
+    python benchmarks/bench_trace_levels.py --rounds 1         # each sweep once (half the time, more noise)
 
 The floor is the same runs in the same pool of worker processes, longest first as the sweep orders them,
 each simulated by ``truss_des.runner.execute`` with no store at all: the simulation alone. Each level is
-then a real ``run_sweep`` into a fresh SQLite file (workers write private run files that the sweep
-process merges, as ``truss-des sweep`` does). Each is run once, one after the other, so the ratios come
-from one stretch of time on this (shared) machine; the load average and the cores each sweep actually got
-are printed next to them. Targets: ``full`` at most 1.25x the floor and 0.8 GB, ``iterations`` at most
-1.1x and 30 MB (the paper preset).
+a real ``run_sweep`` into a fresh SQLite file (workers write private run files that the sweep process
+merges, as ``truss-des sweep`` does).
+
+This shared 2-core machine runs the same sweep 10-20% faster or slower from one few minutes to the next,
+as much as the storage costs, so one floor measured before the levels says little. The sweeps are
+therefore run in rounds, mirrored: the floor, then each level, then (second round) each level again in
+reverse, then the floor again (ABBA), so a drift of the machine's speed over the whole run cancels out;
+a level's ratio is its total wall time over the floor's total. Every single sweep is printed too, with
+the load average and the cores it actually got. Targets: ``full`` at most 1.25x the floor and 0.8 GB,
+``iterations`` at most 1.1x and 30 MB (the paper preset).
 
 Bytes per fired rule are the database file's size over its fired-rule rows (everything in the file
 counted: runs, iterations, dictionaries, b-tree pages' free space).
@@ -77,29 +83,49 @@ def main() -> None:
     parser.add_argument("--preset", default="paper")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--levels", default="full,iterations", help=f"comma-separated, of {', '.join(TRACE_LEVELS)}")
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="mirrored rounds of all sweeps (floor, levels, then levels reversed, floor); default 2")
     parser.add_argument("--keep", type=Path, help="keep the databases in this directory")
     args = parser.parse_args()
+    if args.rounds < 1:
+        parser.error(f"--rounds must be at least 1, got {args.rounds}")
     levels = [level for level in args.levels.split(",") if level]
     folder = Path(tempfile.mkdtemp(prefix="bench-trace-levels-"))
     try:
-        print(f"preset {args.preset}, {args.workers} workers; load average before: {load()}")
-        spec = build_spec(load_preset(args.preset))
-        base, cpu, fired = floor(spec, args.workers)
-        print(f"{'nothing stored':15s}: {base:7.1f} s wall  ({cpu / base:.2f} cores used)  {fired:,} fired rules"
-              f"  [load {load()}]")
+        print(f"preset {args.preset}, {args.workers} workers, {args.rounds} round(s); load average before: {load()}")
+        order = ["floor", *levels]
+        schedule = [what for k in range(args.rounds) for what in (order if k % 2 == 0 else order[::-1])]
+        walls: dict[str, list[float]] = {what: [] for what in order}
+        sizes: dict[str, tuple[int, int]] = {}
+        for k, what in enumerate(schedule):
+            if what == "floor":
+                wall, cpu, fired = floor(build_spec(load_preset(args.preset)), args.workers)
+                print(f"{'nothing stored':15s}: {wall:7.1f} s wall  ({cpu / wall:.2f} cores used)  "
+                      f"{fired:,} fired rules  [load {load()}]", flush=True)
+            else:
+                db = folder / f"{what}-{k}.db"
+                wall, cpu, rows = stored(build_spec(load_preset(args.preset), trace=what), args.workers, db)
+                sizes[what] = (db.stat().st_size, rows)
+                keep = folder / f"{what}.db"
+                db.replace(keep)
+                print(f"{'--trace ' + what:15s}: {wall:7.1f} s wall  ({cpu / wall:.2f} cores used)  "
+                      f"{sizes[what][0] / 1e6:8.1f} MB  [load {load()}]", flush=True)
+            walls[what].append(wall)
+        base = sum(walls["floor"])
+        print(f"\nover {args.rounds} round(s): nothing stored {base / args.rounds:.1f} s a sweep on average")
         for level in levels:
-            db = folder / f"{level}.db"
-            wall, cpu, rows = stored(build_spec(load_preset(args.preset), trace=level), args.workers, db)
-            size = db.stat().st_size
-            line = (f"{'--trace ' + level:15s}: {wall:7.1f} s wall  ({cpu / wall:.2f} cores used)  "
-                    f"{wall / base:5.2f}x the floor  {size / 1e6:8.1f} MB")
+            size, rows = sizes[level]
+            ratio = sum(walls[level]) / base
+            each = ", ".join(f"{w / f:.2f}x" for w, f in zip(walls[level], walls["floor"]))
+            line = (f"{'--trace ' + level:15s}: {sum(walls[level]) / args.rounds:7.1f} s a sweep  {ratio:5.2f}x the floor "
+                    f"(round by round: {each})  {size / 1e6:8.1f} MB")
             if level == "full":
                 line += f"  {size / max(rows, 1):5.1f} bytes per fired rule ({rows:,} rows)"
             target = TARGETS.get(level)
             if target is not None and args.preset == "paper":
-                ok = wall / base <= target[0] and size <= target[1]
+                ok = ratio <= target[0] and size <= target[1]
                 line += f"  [target <= {target[0]}x, <= {target[1] / 1e6:.0f} MB: {'ok' if ok else 'MISSED'}]"
-            print(line + f"  [load {load()}]")
+            print(line)
         if args.keep:
             args.keep.mkdir(parents=True, exist_ok=True)
             for db in folder.glob("*.db"):

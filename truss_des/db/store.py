@@ -35,7 +35,7 @@ from sqlalchemy.exc import IntegrityError
 from truss_des.config import Config, fingerprint
 from truss_des.db.background import BackgroundWriter
 from truss_des.db.database import Database, Target
-from truss_des.db.engine import DATABASE_ERRORS, translate
+from truss_des.db.engine import DATABASE_ERRORS, make_scratch, translate
 from truss_des.db.models import (
     RUN_STATUSES,
     DeadlockSnapshot,
@@ -360,7 +360,7 @@ def mark_interrupted_in(target: Target, run_keys: Iterable[str]) -> int:
 
 
 def open_store(target: Target, *, batch_rows: int | None = None, batch_seconds: float | None = None,
-               background: bool = False, trace: str = DEFAULT_TRACE) -> RunStore:
+               background: bool = False, trace: str = DEFAULT_TRACE, scratch: bool = False) -> RunStore:
     """Open (creating at the current schema if new) the database ``target`` for storing runs.
 
     ``target`` is a :class:`~truss_des.db.database.Database`, a SQLite file path or any SQLAlchemy URL.
@@ -375,8 +375,14 @@ def open_store(target: Target, *, batch_rows: int | None = None, batch_seconds: 
 
     ``trace`` is the level its runs are stored at (``full``, ``iterations`` or ``outcomes``; see
     :mod:`truss_des.trace`); an unknown level is a ConfigError before the database is opened.
+
+    ``scratch=True`` is for a SQLite file that only this store writes and nobody needs after a crash of the
+    machine, a sweep worker's run file (:func:`truss_des.db.engine.make_scratch`: no fsync, no WAL); it has
+    no background writer.
     """
     trace = check_trace(trace)
+    if scratch and background:
+        raise ValueError("a scratch store has no background writer")
     database = Database.of(target)
     use_background = background and not database.in_memory
     if batch_rows is None:
@@ -385,6 +391,12 @@ def open_store(target: Target, *, batch_rows: int | None = None, batch_seconds: 
         batch_seconds = 0.5 if use_background else 2.0
     closer = contextlib.ExitStack()
     connection = closer.enter_context(database.connect(check_schema=True, doing="opening"))
+    if scratch:
+        try:
+            make_scratch(connection)
+        except DATABASE_ERRORS as exc:
+            closer.close()
+            raise translate(exc, database, "opening") from None
     writer = None
     if use_background:
         try:

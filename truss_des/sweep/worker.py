@@ -187,7 +187,8 @@ def _run_into_file(task: RunTask, folder: Path, keep: bool) -> RunOutcome:
 
     part = _new_part(folder, task.key)
     try:
-        with open_store(str(part), trace=task.trace) as own:  # the main database's sweep row is not in this file
+        # the main database's sweep row is not in this file; nobody needs the file after a crash (scratch)
+        with open_store(str(part), trace=task.trace, scratch=True) as own:
             outcome = _run(task, own, sweep_id=None)
     except KeyboardInterrupt:
         if not keep:
