@@ -127,42 +127,38 @@ class RunValues:
 
 class CompactRows(Sequence):
     """The ``fired_compact`` rows of one batch, held as one ``(rows, columns)`` int64 array in
-    :data:`COMPACT_COLUMNS` order and a mask of the cells that are NULL; a sequence of row tuples (ints and
-    None) to anyone who reads it.
+    :data:`COMPACT_COLUMNS` order and the number of firings each row holds (its slots past that are NULL);
+    a sequence of row tuples (ints and None) to anyone who reads it.
 
     Why an array: the writer sends rows to the database as multi-row statements, whose parameters are the
-    values of ``k`` rows in one flat list, and :meth:`statements` cuts those straight out of the array
-    (a reshape and one ``tolist``), then puts the few NULLs in. Zipping the default run's ~100 000 rows
-    into tuples and flattening them again took ~45 ms of CPU; an array of Python objects ~15 ms, and
-    converting its int64 cells into objects was most of that."""
+    values of ``k`` rows in one flat list, and :meth:`parts` cuts those straight out of the array (a
+    reshape and one ``tolist``). The rows holding fewer firings (about one in twelve) go in statements of
+    their own that name only the columns they fill, so no NULL is ever put into a list or bound."""
 
-    def __init__(self, table: np.ndarray, nulls: np.ndarray | None = None) -> None:
+    def __init__(self, table: np.ndarray, count: np.ndarray | None = None) -> None:
         self.table = table
-        self.nulls = nulls if nulls is not None and nulls.any() else None
+        self.per_row = (table.shape[1] - 2) // 2
+        self.count = np.full(len(table), self.per_row, dtype=np.int64) if count is None else count
 
     def __len__(self) -> int:
         return len(self.table)
 
-    def _rows(self, start: int, stop: int) -> list[list]:
-        rows = self.table[start:stop].tolist()
-        if self.nulls is not None:
-            width = self.table.shape[1]
-            for cell in np.flatnonzero(self.nulls[start:stop].ravel()).tolist():
-                rows[cell // width][cell % width] = None
-        return rows
+    def _row(self, index: int) -> tuple:
+        values = self.table[index].tolist()
+        filled = 2 + 2 * int(self.count[index])
+        return tuple(values[:filled]) + (None,) * (len(values) - filled)
 
     def __getitem__(self, index):
         if isinstance(index, slice):
-            start, stop, step = index.indices(len(self))
-            return [tuple(row) for row in self._rows(start, stop)[::step]] if start < stop else []
+            return [self._row(k) for k in range(*index.indices(len(self)))]
         if index < 0:
             index += len(self)
         if not 0 <= index < len(self):
             raise IndexError(index)
-        return tuple(self._rows(index, index + 1)[0])
+        return self._row(index)
 
     def __iter__(self) -> Iterator[tuple]:
-        return map(tuple, self._rows(0, len(self)))
+        return (self._row(k) for k in range(len(self)))
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Sequence) and list(self) == list(other)
@@ -170,23 +166,21 @@ class CompactRows(Sequence):
     def __repr__(self) -> str:
         return f"CompactRows({list(self)!r})"
 
-    def statements(self, rows_per_statement: int) -> tuple[list[list], list[list]]:
-        """The parameters of the multi-row statements (``rows_per_statement`` rows each, flat), and of the
-        single-row statements of the rows left over."""
+    def parts(self) -> Iterator[tuple[int, np.ndarray]]:
+        """``(columns, rows)`` for each number of firings a row holds, most first: the rows (in key order)
+        with only their first ``columns`` columns, the ones they fill."""
+        for held in range(self.per_row, 0, -1):
+            rows = self.table[self.count == held]
+            if len(rows):
+                yield 2 + 2 * held, rows[:, :2 + 2 * held]
+
+    @staticmethod
+    def statements(rows: np.ndarray, rows_per_statement: int) -> tuple[list[list], list[list]]:
+        """The parameters of the multi-row statements (``rows_per_statement`` rows each, flat) of an int64
+        array of rows, and of the single-row statements of the rows left over."""
         k = max(1, rows_per_statement)
-        whole = len(self.table) - len(self.table) % k if k > 1 else 0
-        width = self.table.shape[1]
-        flat = self.table[:whole].reshape(-1, k * width).tolist()
-        rest = self.table[whole:].tolist()
-        if self.nulls is not None:
-            cells = np.flatnonzero(self.nulls.ravel())
-            split = int(np.searchsorted(cells, whole * width))
-            size = k * width
-            for cell in cells[:split].tolist():
-                flat[cell // size][cell % size] = None
-            for cell in (cells[split:] - whole * width).tolist():
-                rest[cell // width][cell % width] = None
-        return flat, rest
+        whole = len(rows) - len(rows) % k if k > 1 else 0
+        return rows[:whole].reshape(-1, k * rows.shape[1]).tolist(), rows[whole:].tolist()
 
 
 @dataclass
@@ -305,7 +299,6 @@ def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order:
     first = np.flatnonzero(fits & (slot % per_row == 0))  # the firings rows start with
     count = np.minimum(left[first], per_row)  # a row holds first, first + 1, ... first + count - 1
     table = np.zeros((len(first), 2 + 2 * per_row), dtype=np.int64)
-    nulls = np.zeros(table.shape, dtype=bool)
     table[:, 0] = run_id
     table[:, 1] = iteration[first]
     table[:, 2] = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
@@ -314,9 +307,8 @@ def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order:
         held = count > k
         table[held, 2 + 2 * k] = code[first[held] + k]
         table[held, 3 + 2 * k] = before[first[held] + k]
-        nulls[~held, 2 + 2 * k:4 + 2 * k] = True
     in_key_order = np.lexsort((table[:, 2], table[:, 1]))
-    return CompactRows(table[in_key_order], nulls[in_key_order])
+    return CompactRows(table[in_key_order], count[in_key_order])
 
 
 def regroup(rows: Sequence[Sequence[int | None]], from_per_row: int, to_per_row: int) -> CompactRows:

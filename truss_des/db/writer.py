@@ -37,6 +37,7 @@ from collections.abc import Sequence
 from itertools import chain, repeat
 from typing import Any
 
+import numpy as np
 from sqlalchemy import Connection, func, insert, select, text
 
 from truss_des.db import compact, compact_deadlocks
@@ -288,12 +289,22 @@ def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], ro
         model_table = {t.name: t for t in _tables()}[table]
         connection.execute(insert(model_table), [dict(zip(columns, row)) for row in rows])
         return
+    if isinstance(rows, compact.CompactRows):  # the parameters cut straight from its array, part by part
+        for width, part in rows.parts():
+            _execute_rows(connection, mark, table, columns[:width], part, rows_per_statement)
+        return
+    _execute_rows(connection, mark, table, columns, rows, rows_per_statement)
+
+
+def _execute_rows(connection: Connection, mark: str, table: str, columns: tuple[str, ...], rows,
+                  rows_per_statement: int | None) -> None:
+    """INSERT ``rows`` (tuples, or an int64 array) in statements of ``rows_per_statement`` rows."""
     width = len(columns)
     one = "(" + ", ".join([mark] * width) + ")"
     head = f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
     k = max(1, PARAMETERS_PER_STATEMENT // width if rows_per_statement is None else rows_per_statement)
-    if isinstance(rows, compact.CompactRows):  # the parameters cut straight from its array
-        flat, rest = rows.statements(k)
+    if isinstance(rows, np.ndarray):
+        flat, rest = compact.CompactRows.statements(rows, k)
     else:
         whole = len(rows) - len(rows) % k if k > 1 else 0
         flat = [tuple(chain.from_iterable(rows[i:i + k])) for i in range(0, whole, k)]
