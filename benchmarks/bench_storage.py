@@ -7,7 +7,7 @@ Prints, for the issue's targets:
    ``deadlock_snapshots`` and the run's texts, :mod:`truss_des.db.compact_deadlocks`, and the compact
    fired-rule rows: ``fired_compact`` and the run's dictionaries, :mod:`truss_des.db.compact`), already built
    as plain tuples, into the same schema, with the same PRAGMAs and ``BEGIN IMMEDIATE``, in the same
-   process (target: writer >= 80% of raw); both rates count fired rules (a compact row holds up to two);
+   process (target: writer >= 80% of raw); both rates count fired rules (a compact row holds up to four);
 2. bytes per fired-rule row on disk (the compact tables' pages, and the whole file);
 3. wall time of a default learning run with the trace stored versus not stored (target: <= 20%), with
    the in-process writer and with the background writer process (``open_store(..., background=True)``,

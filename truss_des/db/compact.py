@@ -3,9 +3,10 @@
 A default run fires ~300 000 rules; at 16 columns and ~43 bytes a row the trace was nearly all of a
 database. Most of a row is predictable, so it is stored as codes instead (schema revision 0007):
 
-* **Two firings per row.** A row of ``fired_compact`` holds one HOSV's firing ``order_i`` and, when it
-  has one, its next firing ``order_i + 1`` — a row's fixed costs (its key, its record header, its cell
-  in the b-tree page) are paid once for two firings.
+* **Four firings per row** (two in revisions 0007-0010). A row of ``fired_compact`` holds one HOSV's
+  firing ``order_i`` and, as far as it has them, its next firings ``order_i + 1`` to ``+ 3``
+  (:func:`rows_of_firings`) — a row's fixed costs (its key, its record header, its cell in the b-tree
+  page, and above all SQLite's two seeks of the key on every insert) are paid once for four firings.
 * **One integer per firing** (:func:`firing_code`): the local state's four fields (the state index of
   :func:`truss_des.sim.rules.state_index`), the action, ``performed``, the position, ``rule_id + 1`` (0
   for none), the id of ``delta`` in the run's dictionary, how ``strength_after`` follows from the
@@ -23,7 +24,7 @@ database. Most of a row is predictable, so it is stored as codes instead (schema
   ``fired_rules_wide``, which has today's sixteen columns.
 
 The view ``fired_rules`` (:func:`view_sql`) decodes all of it with ``>>`` and ``&`` and two indexed
-dictionary look-ups, with today's column names, types and values, so every query written against the
+dictionary look-ups, one ``UNION ALL`` branch per slot of a row, with today's column names, types and values, so every query written against the
 old table runs unchanged; a filter on ``run_id`` and ``iteration`` reaches the key of both tables.
 
 The encoder works on whole columns with numpy (:func:`encode`): the writer must stay close to the

@@ -23,7 +23,7 @@ one ``deadlock_snapshots`` row plus the run's new texts (:func:`run_texts` keeps
 the connection, checked against the database once a batch as the fired-rule dictionaries are).
 
 Fired rules are stored compact (:mod:`truss_des.db.compact`): :func:`write_entries` encodes a batch's
-columns with numpy into ``fired_compact`` rows (two firings a row) plus the run's new dictionary values,
+columns with numpy into ``fired_compact`` rows (up to four firings a row) plus the run's new dictionary values,
 and the rare firing no code can hold into ``fired_rules_wide``. The run's dictionaries are kept on the
 connection between batches (:func:`run_values`), checked against the database once a batch, so a
 rolled-back batch, a replay that adds iterations to a stored run, or another writer is never trusted
