@@ -14,7 +14,8 @@ merges, as ``truss-des sweep`` does).
 This shared 2-core machine runs the same sweep 10-20% faster or slower from one few minutes to the next,
 as much as the storage costs, so one floor measured before the levels says little. The sweeps are
 therefore run in rounds, mirrored: the floor, then each level, then (second round) each level again in
-reverse, then the floor again (ABBA), so a drift of the machine's speed over the whole run cancels out;
+reverse, then the floor again (ABBA), so a steady drift of the machine's speed cancels out (for an even
+number of rounds; an odd one ends unmirrored);
 a level's ratio is its total wall time over the floor's total. Every single sweep is printed too, with
 the load average and the cores it actually got. Targets: ``full`` at most 1.25x the floor and 0.8 GB,
 ``iterations`` at most 1.1x and 30 MB (the paper preset).

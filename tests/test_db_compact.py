@@ -110,13 +110,20 @@ def test_a_firing_no_code_holds_ends_its_chain():
 
 @pytest.mark.parametrize("per_row", [2, 3, 4])
 def test_rows_regrouped_from_another_layout_equal_rows_written_in_it(per_row):
-    """The migrations' regroup gives the rows the encoder writes at that layout, for simulated iterations."""
+    """The migrations' regroup gives the rows the encoder writes at that layout, for simulated iterations with
+    a few firings no code holds (their HOSV's chain of firings broken in the middle)."""
     records, _ = learn(build_config(CONFIGS[1]))
     blocks = [(record.number, record.fired_columns) for record in records]
+    for k in (0, 3):  # a position past its bits, in the middle of an HOSV's firings: stored wide
+        number, columns = blocks[k]
+        position = list(columns[10])
+        position[5 + k] = 40
+        blocks[k] = (number, (*columns[:10], tuple(position), *columns[11:]))
     written = {k: list(compact.encode(5, blocks, compact.RunValues(), per_row=k).compact) for k in (2, per_row)}
     assert list(compact.regroup(written[2], 2, per_row)) == written[per_row]
     assert list(compact.regroup(written[per_row], per_row, 2)) == written[2]
     assert len(written[per_row]) < len(written[2]) or per_row == 2
+    assert compact.encode(5, blocks, compact.RunValues()).wide  # the chains this test is about
 
 
 def test_what_no_code_holds_is_stored_wide_and_known_values_keep_their_ids():
@@ -265,6 +272,10 @@ def test_revision_0011_regroups_four_firings_a_row_and_back_to_the_same_rows(tmp
     db = tmp_path / "old.db"
     shutil.copy(STORED_0006, db)
     url = f"sqlite:///{db}"
+    engine = create_engine(url)
+    with engine.begin() as connection:
+        _add_edge_rows(connection, 1)  # firings stored wide between compact ones
+    engine.dispose()
     migrate_to(url, "0010")
     columns = ", ".join(compact.compact_columns(2))
     with sqlite3.connect(db) as connection:

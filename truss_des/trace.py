@@ -1,6 +1,6 @@
 """Trace levels: how much of each run the database keeps (``--trace full | iterations | outcomes``).
 
-A 1000-iteration run fires some 250 000 rules; even at the ~15 bytes a row of the compact trace (~43
+A 1000-iteration run fires some 250 000 rules; even at the ~10 bytes a firing of the compact trace (~43
 before schema revision 0007), the fired rules are nearly all of a database, and a study of thousands of
 runs rarely reads them (Fig. 9 and the claims need only the runs and their iterations). A level says which rows are written, and it is applied where the
 simulation's records become rows (:class:`truss_des.db.writer.TraceWriter`), so rows a level leaves out

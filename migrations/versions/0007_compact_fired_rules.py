@@ -8,9 +8,11 @@ firing no code can hold as it was in ``fired_rules_wide`` (the old table's colum
 ``fired_rules`` decodes them with today's sixteen column names, types and values, so every query, the
 audit, the report and the mechanism views read it unchanged.
 
-Upgrade converts every stored row, run by run, with the writer's own encoder (so a converted database
-is the same as one written at this revision), then drops the old table. The encoder and the view are
-asked for this revision's two firings a row (``per_row=2``): revision 0011 made it four. The views that read
+Upgrade converts every stored row, run by run, with the writer's own encoder, then drops the old table.
+The encoder and the view are asked for this revision's two firings a row (``per_row=2``; revision 0011
+made it four). Since 0011 the encoder pairs a HOSV's firings from the start of each run of firings a code
+holds, where this revision's writer paired them from odd ``order_i``: where a firing was stored wide the
+pairs may fall differently, and the view's rows are the same either way. The views that read
 ``fired_rules`` (rule_usage of 0002, the mechanism views of 0006) are dropped first and created again
 with the same text over the view: PostgreSQL does not let a table go while views depend on it.
 Downgrade restores the table ``fired_rules`` with the rows the view shows, constraint names included.

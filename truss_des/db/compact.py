@@ -128,25 +128,26 @@ class RunValues:
 
 class CompactRows(Sequence):
     """The ``fired_compact`` rows of one batch, held as one ``(rows, columns)`` int64 array in
-    :data:`COMPACT_COLUMNS` order and the number of firings each row holds (its slots past that are NULL);
+    :data:`COMPACT_COLUMNS` order and the number of firings each row holds (``held``; its slots past that
+    are NULL);
     a sequence of row tuples (ints and None) to anyone who reads it.
 
     Why an array: the writer sends rows to the database as multi-row statements, whose parameters are the
     values of ``k`` rows in one flat list, and :meth:`parts` cuts those straight out of the array (a
-    reshape and one ``tolist``). The rows holding fewer firings (about one in twelve) go in statements of
+    reshape and one ``tolist``). The rows holding fewer firings (about one in fourteen) go in statements of
     their own that name only the columns they fill, so no NULL is ever put into a list or bound."""
 
-    def __init__(self, table: np.ndarray, count: np.ndarray | None = None) -> None:
+    def __init__(self, table: np.ndarray, held: np.ndarray | None = None) -> None:
         self.table = table
         self.per_row = (table.shape[1] - 2) // 2
-        self.count = np.full(len(table), self.per_row, dtype=np.int64) if count is None else count
+        self.held = np.full(len(table), self.per_row, dtype=np.int64) if held is None else held
 
     def __len__(self) -> int:
         return len(self.table)
 
     def _row(self, index: int) -> tuple:
         values = self.table[index].tolist()
-        filled = 2 + 2 * int(self.count[index])
+        filled = 2 + 2 * int(self.held[index])
         return tuple(values[:filled]) + (None,) * (len(values) - filled)
 
     def __getitem__(self, index):
@@ -171,7 +172,7 @@ class CompactRows(Sequence):
         """``(columns, rows)`` for each number of firings a row holds, most first: the rows (in key order)
         with only their first ``columns`` columns, the ones they fill."""
         for held in range(self.per_row, 0, -1):
-            rows = self.table[self.count == held]
+            rows = self.table[self.held == held]
             if len(rows):
                 yield 2 + 2 * held, rows[:, :2 + 2 * held]
 
@@ -286,8 +287,9 @@ def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order:
     A row holds up to ``per_row`` consecutive firings of one HOSV in one iteration (``order_i``, ``+ 1``,
     ...): a chain of such firings that all fit is cut into rows of ``per_row``, its last row holding the
     rest (its empty slots NULL). The first firing's code carries its HOSV and ``order_i``, which makes it
-    the row's key. The rows are returned in key order, so an insert only ever appends to the b-tree
-    (measured: about a sixth fewer instructions for SQLite's insert than the trace's own order)."""
+    the row's key. The rows are returned in key order, so inserting them appends to the b-tree (the writer
+    inserts the rows holding fewer firings, about one in fourteen, after the others: those land between
+    them); measured: about a sixth fewer instructions for SQLite's insert than the trace's own order."""
     n = len(code)
     follows = np.zeros(n, dtype=bool)  # the firing goes on the chain of the one before it
     follows[1:] = (fits[1:] & fits[:-1] & (order[1:] == order[:-1] + 1) & (hosv[1:] == hosv[:-1])
@@ -309,7 +311,7 @@ def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order:
         table[held, 2 + 2 * k] = code[first[held] + k]
         table[held, 3 + 2 * k] = before[first[held] + k]
     in_key_order = np.lexsort((table[:, 2], table[:, 1]))
-    return CompactRows(table[in_key_order], count[in_key_order])
+    return CompactRows(table[in_key_order], count[in_key_order])  # count: the firings each row holds
 
 
 def regroup(rows: Sequence[Sequence[int | None]], from_per_row: int, to_per_row: int) -> CompactRows:

@@ -79,17 +79,17 @@ def enable_wal(connection) -> None:
 def make_scratch(connection) -> None:
     """Store into a SQLite file that only this connection uses and that nobody needs after a crash of the
     machine — a sweep worker's run file, which the sweep process copies into the main database and deletes:
-    no fsync, and the rollback journal in memory instead of a WAL (which the last connection would copy into
-    the file once more when it closes). A transaction still rolls back whole, so an interrupted run's file
-    holds whole iterations. Measured on a default run's file: about 0.03 s less of the 0.34 s it takes to
-    store it, most of it the fsyncs of closing a WAL."""
+    no fsync (``synchronous = OFF``). The file keeps its WAL, so a worker killed in the middle of a
+    transaction (``kill -9``, the out-of-memory killer, a sweep's abort) leaves the file at its last commit,
+    whole iterations only, as the sweep's salvage of interrupted runs expects; only a crash of the
+    operating system could corrupt it, and then the sweep's scratch folder is gone too. Measured on a
+    default run's file: about 0.03 s less wall time of the ~0.34 s it takes to store it (the fsyncs of
+    checkpointing the WAL), no less CPU."""
     if connection.dialect.name != "sqlite":
         return
     if connection.in_transaction():
         connection.commit()
-    raw = connection.connection.driver_connection  # autocommit: the pragmas cannot run in a transaction
-    raw.execute("PRAGMA journal_mode = MEMORY")
-    raw.execute("PRAGMA synchronous = OFF")
+    connection.connection.driver_connection.execute("PRAGMA synchronous = OFF")
 
 
 def _sqlite_on_begin(connection) -> None:

@@ -7,7 +7,7 @@ them on both backends), and codes that follow the paper (actions 0-3, locations 
 
 ``fired_rules`` is the big relation (one row per rule firing, millions per sweep). Since revision
 0007 it is a view over ``fired_compact``, which stores up to four firings a row (two before revision 0011)
-as a few small integers (:mod:`truss_des.db.compact`, ~12 bytes a firing on SQLite instead of ~43), with the strengths exactly
+as a few small integers (:mod:`truss_des.db.compact`, ~10.4 bytes a firing on SQLite instead of ~43), with the strengths exactly
 in per-run dictionaries (``strength_values``, ``delta_values``). The compact table's primary key
 ``(run_id, iteration, code1)`` is also the index that fetches one iteration's trace; on SQLite the
 tables are ``WITHOUT ROWID`` so rows are stored clustered by that key, with no second b-tree to

@@ -377,8 +377,8 @@ def open_store(target: Target, *, batch_rows: int | None = None, batch_seconds: 
     :mod:`truss_des.trace`); an unknown level is a ConfigError before the database is opened.
 
     ``scratch=True`` is for a SQLite file that only this store writes and nobody needs after a crash of the
-    machine, a sweep worker's run file (:func:`truss_des.db.engine.make_scratch`: no fsync, no WAL); it has
-    no background writer.
+    machine, a sweep worker's run file (:func:`truss_des.db.engine.make_scratch`: no fsync); it has no
+    background writer.
     """
     trace = check_trace(trace)
     if scratch and background:
