@@ -24,11 +24,13 @@ database. Most of a row is predictable, so it is stored as codes instead (schema
   ``fired_rules_wide``, which has today's sixteen columns.
 
 The view ``fired_rules`` (:func:`view_sql`) decodes all of it with ``>>`` and ``&`` and two indexed
-dictionary look-ups, one ``UNION ALL`` branch per slot of a row, with today's column names, types and values, so every query written against the
-old table runs unchanged; a filter on ``run_id`` and ``iteration`` reaches the key of both tables.
+dictionary look-ups, one ``UNION ALL`` branch per slot of a row, with today's column names, types and
+values, so every query written against the old table runs unchanged; a filter on ``run_id`` and
+``iteration`` reaches the key of both tables.
 
-The encoder works on whole columns with numpy (:func:`encode`): the writer must stay close to the
-speed of a plain ``executemany`` of the rows it writes, and a Python loop per firing would not. The
+The encoder works on whole columns with numpy (:func:`encode`): a Python loop per firing would cost
+several times the insert it feeds (at four firings a row it costs about half what the insert does;
+converting the trace's tuples into arrays is the biggest part). The
 decoder is SQL only, so the schema needs nothing but the database to be read.
 """
 
@@ -129,8 +131,7 @@ class RunValues:
 class CompactRows(Sequence):
     """The ``fired_compact`` rows of one batch, held as one ``(rows, columns)`` int64 array in
     :data:`COMPACT_COLUMNS` order and the number of firings each row holds (``held``; its slots past that
-    are NULL);
-    a sequence of row tuples (ints and None) to anyone who reads it.
+    are NULL); a sequence of row tuples (ints and None) to anyone who reads it.
 
     Why an array: the writer sends rows to the database as multi-row statements, whose parameters are the
     values of ``k`` rows in one flat list, and :meth:`parts` cuts those straight out of the array (a
