@@ -223,16 +223,22 @@ def _round_trip(url) -> None:
     assert view_rows(url) == before
 
 
-def test_the_migration_converts_a_stored_0006_file_and_back(tmp_path):
-    """The stored revision-0006 file (three real runs, both firing modes) plus edge rows, on SQLite."""
+def _stored_0006_with_edge_rows(tmp_path) -> tuple[Path, str]:
+    """A copy of the stored revision-0006 file (three real runs, both firing modes) with EDGE_ROWS added."""
     db = tmp_path / "old.db"
     shutil.copy(STORED_0006, db)
     url = f"sqlite:///{db}"
     engine = create_engine(url)
     with engine.begin() as connection:
         assert migrate.current(connection) == "0006"
-        _add_edge_rows(connection, 1)
+        _add_edge_rows(connection, 1)  # firings stored wide between compact ones
     engine.dispose()
+    return db, url
+
+
+def test_the_migration_converts_a_stored_0006_file_and_back(tmp_path):
+    """The stored revision-0006 file (three real runs, both firing modes) plus edge rows, on SQLite."""
+    _, url = _stored_0006_with_edge_rows(tmp_path)
     _round_trip(url)
 
 
@@ -269,17 +275,12 @@ def test_the_migration_converts_the_stored_rows_on_postgresql(pg_url):  # noqa: 
 
 def test_revision_0011_regroups_four_firings_a_row_and_back_to_the_same_rows(tmp_path):
     """0010 -> 0011 halves fired_compact's rows, the view unchanged; 0011 -> 0010 gives back 0010's rows exactly."""
-    db = tmp_path / "old.db"
-    shutil.copy(STORED_0006, db)
-    url = f"sqlite:///{db}"
-    engine = create_engine(url)
-    with engine.begin() as connection:
-        _add_edge_rows(connection, 1)  # firings stored wide between compact ones
-    engine.dispose()
+    db, url = _stored_0006_with_edge_rows(tmp_path)
     migrate_to(url, "0010")
     columns = ", ".join(compact.compact_columns(2))
+    two_a_row = f"SELECT {columns} FROM fired_compact ORDER BY run_id, iteration, code1"
     with sqlite3.connect(db) as connection:
-        at_0010 = connection.execute(f"SELECT {columns} FROM fired_compact ORDER BY run_id, iteration, code1").fetchall()
+        at_0010 = connection.execute(two_a_row).fetchall()
     trace = view_rows(url)
     migrate_to(url, "0011")
     assert view_rows(url) == trace
@@ -289,6 +290,5 @@ def test_revision_0011_regroups_four_firings_a_row_and_back_to_the_same_rows(tmp
     migrate_to(url, "0010", down=True)
     with sqlite3.connect(db) as connection:
         assert [row[1] for row in connection.execute("PRAGMA table_info(fired_compact)")] == columns.split(", ")
-        assert connection.execute(f"SELECT {columns} FROM fired_compact ORDER BY run_id, iteration, code1").fetchall() \
-            == at_0010
+        assert connection.execute(two_a_row).fetchall() == at_0010
     assert view_rows(url) == trace

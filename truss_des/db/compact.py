@@ -177,14 +177,6 @@ class CompactRows(Sequence):
             if len(rows):
                 yield 2 + 2 * held, rows[:, :2 + 2 * held]
 
-    @staticmethod
-    def statements(rows: np.ndarray, rows_per_statement: int) -> tuple[list[list], list[list]]:
-        """The parameters of the multi-row statements (``rows_per_statement`` rows each, flat) of an int64
-        array of rows, and of the single-row statements of the rows left over."""
-        k = max(1, rows_per_statement)
-        whole = len(rows) - len(rows) % k if k > 1 else 0
-        return rows[:whole].reshape(-1, k * rows.shape[1]).tolist(), rows[whole:].tolist()
-
 
 @dataclass
 class Encoded:

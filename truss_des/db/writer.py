@@ -303,10 +303,10 @@ def _execute_rows(connection: Connection, mark: str, table: str, columns: tuple[
     one = "(" + ", ".join([mark] * width) + ")"
     head = f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
     k = max(1, PARAMETERS_PER_STATEMENT // width if rows_per_statement is None else rows_per_statement)
-    if isinstance(rows, np.ndarray):
-        flat, rest = compact.CompactRows.statements(rows, k)
+    whole = len(rows) - len(rows) % k if k > 1 else 0
+    if isinstance(rows, np.ndarray):  # the flat parameters of k rows are a reshape of the array
+        flat, rest = rows[:whole].reshape(-1, k * width).tolist(), rows[whole:].tolist()
     else:
-        whole = len(rows) - len(rows) % k if k > 1 else 0
         flat = [tuple(chain.from_iterable(rows[i:i + k])) for i in range(0, whole, k)]
         rest = rows[whole:]
     cursor = connection.connection.cursor()
