@@ -198,6 +198,15 @@ def _ints(columns: list[tuple], count: int) -> np.ndarray:
         return np.fromiter(chain.from_iterable(columns), dtype=np.int64, count=count)
 
 
+def _small_ints(columns: list[tuple], count: int) -> np.ndarray:
+    """Like :func:`_ints`, but uint8 when every value fits a byte (no widening: the encoder combines such
+    fields in one byte before it shifts them into place)."""
+    try:
+        return np.frombuffer(b"".join(map(bytes, columns)), dtype=np.uint8)
+    except (TypeError, ValueError):
+        return np.fromiter(chain.from_iterable(columns), dtype=np.int64, count=count)
+
+
 def _rules(columns: list[tuple], count: int) -> np.ndarray:
     """``rule_id + 1`` as int64, 0 where no rule matched (None)."""
     try:
@@ -225,16 +234,67 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
     columns in :data:`truss_des.sim.records.FIRED_COLUMNS` order) as compact, wide and dictionary rows,
     up to ``per_row`` firings a compact row (revision 0007's migration asks for its two).
 
-    New dictionary values are added to ``values`` and returned in ``strengths``/``deltas`` (their rows)."""
+    New dictionary values are added to ``values`` and returned in ``strengths``/``deltas`` (their rows).
+
+    The iterations are encoded :data:`CHUNK_FIRINGS` firings at a time (whole iterations: a row never
+    spans two) and the rows joined at the end: the same rows in the same order as in one piece, since
+    the chunks follow each other in trace order and the dictionaries give ids in order of first
+    occurrence either way."""
     blocks = [(number, columns) for number, columns in blocks if columns and columns[0]]
     if not blocks:
         return Encoded([], [], [], [])
+    tables, held, wide = [], [], []
+    for chunk in _chunks(blocks, CHUNK_FIRINGS):
+        rows, chunk_wide = _encode_chunk(run_id, chunk, values, per_row)
+        tables.append(rows.table)
+        held.append(rows.held)
+        wide += chunk_wide
+    compact = CompactRows(tables[0], held[0]) if len(tables) == 1 else CompactRows(np.concatenate(tables),
+                                                                                    np.concatenate(held))
+    strengths = [(run_id, ident, value) for ident, value in values.strengths.new]
+    deltas = [(run_id, ident, value) for ident, value in values.deltas.new]
+    values.strengths.new, values.deltas.new = [], []
+    return Encoded(compact, wide, strengths, deltas)
+
+
+# firings encoded together: each of the encoder's whole-column temporaries is then ~128 kB of int64, reused
+# from one chunk to the next in the processor's cache, where one piece of a whole run's ~300 000 firings
+# makes dozens of 2.4 MB arrays, each mapped and faulted in afresh (measured: about a fifth of the encoder's
+# time, and more of its cache misses, in one batch of a whole run)
+CHUNK_FIRINGS = 16_384
+
+
+def _chunks(blocks: list[tuple[int, tuple[tuple, ...]]], size: int) -> Iterator[list[tuple[int, tuple[tuple, ...]]]]:
+    """``blocks`` in runs of whole iterations of about ``size`` firings (an iteration larger alone)."""
+    chunk, firings = [], 0
+    for block in blocks:
+        chunk.append(block)
+        firings += len(block[1][0])
+        if firings >= size:
+            yield chunk
+            chunk, firings = [], 0
+    if chunk:
+        yield chunk
+
+
+# the state's four fields and the action are one byte of a code, from ACTION_SHIFT up: built in one byte first
+assert (ACTION_SHIFT + 2 == CONNECTED_SHIFT and CONNECTED_SHIFT + 1 == BEAMS_SHIFT and BEAMS_SHIFT + 1 == LOCATION_SHIFT
+        and LOCATION_SHIFT + 2 == PREVIOUS_SHIFT and PREVIOUS_SHIFT + 2 == ACTION_SHIFT + 8)
+assert POSITION_SHIFT + POSITION_BITS == PERFORMED_SHIFT and PERFORMED_SHIFT + 1 == ACTION_SHIFT
+
+
+def _encode_chunk(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: RunValues,
+                  per_row: int) -> tuple[CompactRows, list[tuple]]:
+    """:func:`encode` of some whole iterations: their compact rows and the wide rows of what no code holds."""
     sizes = [len(columns[0]) for _, columns in blocks]
     n = sum(sizes)
     field_of = [[columns[k] for _, columns in blocks] for k in range(14)]
-    hosv, order, time, previous, location, beams, connected = (_ints(field_of[k], n) for k in range(7))
+    hosv, order, time = (_ints(field_of[k], n) for k in range(3))
+    # the small fields stay one byte each where they fit one (uint8 from bytes; else int64, and then the
+    # range test below rejects them)
+    previous, location, beams, connected, action, performed, position = (
+        _small_ints(field_of[k], n) for k in (3, 4, 5, 6, 8, 9, 10))
     rule = _rules(field_of[7], n)
-    action, performed, position = (_ints(field_of[k], n) for k in (8, 9, 10))
     before, delta, after = (_floats(field_of[k], n) for k in (11, 12, 13))
     iteration = np.repeat(np.fromiter((number for number, _ in blocks), dtype=np.int64, count=len(blocks)), sizes)
 
@@ -251,25 +311,23 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
 
     # every field in [0, 2**bits): shifted right by its bits it is 0 (a negative one stays negative), so one
     # OR of the shifted fields tests them all at once
-    outside = (((previous | location | action) >> 2) | ((beams | connected | performed) >> 1)
-               | (position >> POSITION_BITS) | (rule >> RULE_BITS) | (hosv >> HOSV_BITS) | (order >> ORDER_BITS)
-               | (delta_id >> DELTA_BITS))
-    fits = (outside == 0) & (kind >= 0) & (np.abs(gap) < GAP_LIMIT)
-    code = ((gap << GAP_SHIFT) | (previous << PREVIOUS_SHIFT) | (location << LOCATION_SHIFT)
-            | (beams << BEAMS_SHIFT) | (connected << CONNECTED_SHIFT) | (action << ACTION_SHIFT)
-            | (performed << PERFORMED_SHIFT) | (position << POSITION_SHIFT) | (rule << RULE_SHIFT)
-            | (delta_id << DELTA_SHIFT) | (kind << KIND_SHIFT))
+    small_outside = (((previous | location | action) >> 2) | ((beams | connected | performed) >> 1)
+                     | (position >> POSITION_BITS))
+    outside = (rule >> RULE_BITS) | (hosv >> HOSV_BITS) | (order >> ORDER_BITS) | (delta_id >> DELTA_BITS)
+    fits = (small_outside == 0) & (outside == 0) & (kind >= 0) & (np.abs(gap) < GAP_LIMIT)
+    state_action = (action | (connected << (CONNECTED_SHIFT - ACTION_SHIFT)) | (beams << (BEAMS_SHIFT - ACTION_SHIFT))
+                    | (location << (LOCATION_SHIFT - ACTION_SHIFT)) | (previous << (PREVIOUS_SHIFT - ACTION_SHIFT)))
+    where = position | (performed << (PERFORMED_SHIFT - POSITION_SHIFT))
+    code = ((gap << GAP_SHIFT) | (state_action.astype(np.int64) << ACTION_SHIFT)
+            | (where.astype(np.int64) << POSITION_SHIFT) | (rule << RULE_SHIFT) | (delta_id << DELTA_SHIFT)
+            | (kind << KIND_SHIFT))
 
     compact = rows_of_firings(run_id, iteration, hosv, order, code, before_id, fits, per_row)
-
     wide: list[tuple] = []
     if not fits.all():
         rows = [(run_id, number, *row) for number, columns in blocks for row in zip(*columns)]
         wide = [rows[k] for k in np.flatnonzero(~fits).tolist()]
-    strengths = [(run_id, ident, value) for ident, value in values.strengths.new]
-    deltas = [(run_id, ident, value) for ident, value in values.deltas.new]
-    values.strengths.new, values.deltas.new = [], []
-    return Encoded(compact, wide, strengths, deltas)
+    return compact, wide
 
 
 def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order: np.ndarray, code: np.ndarray,
@@ -279,32 +337,48 @@ def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order:
 
     A row holds up to ``per_row`` consecutive firings of one HOSV in one iteration (``order_i``, ``+ 1``,
     ...): a chain of such firings that all fit is cut into rows of ``per_row``, its last row holding the
-    rest (its empty slots NULL). The first firing's code carries its HOSV and ``order_i``, which makes it
-    the row's key. The rows are returned in key order, so inserting them appends to the b-tree (the writer
-    inserts the rows holding fewer firings, about one in fourteen, after the others: those land between
-    them); measured: about a sixth fewer instructions for SQLite's insert than the trace's own order."""
+    rest (its empty slots 0 in the array, NULL in the database). The first firing's code carries its HOSV
+    and ``order_i``, which makes it the row's key. The rows are returned in key order, so inserting them
+    appends to the b-tree (the writer inserts the rows holding fewer firings, about one in fourteen, after
+    the others: those land between them); measured: about a sixth fewer instructions for SQLite's insert
+    than the trace's own order. Every step is a whole-column operation (no Python loop per firing or row)."""
     n = len(code)
-    follows = np.zeros(n, dtype=bool)  # the firing goes on the chain of the one before it
-    follows[1:] = (fits[1:] & fits[:-1] & (order[1:] == order[:-1] + 1) & (hosv[1:] == hosv[:-1])
-                   & (iteration[1:] == iteration[:-1]))
+    follows = np.zeros(n + per_row, dtype=bool)  # the firing goes on the chain of the one before it; padded,
+    follows[1:n] = (fits[1:] & fits[:-1] & (order[1:] == order[:-1] + 1) & (hosv[1:] == hosv[:-1])  # so that
+                    & (iteration[1:] == iteration[:-1]))  # a row's slots past the last firing never follow
     index = np.arange(n)
-    starts = np.flatnonzero(~follows)  # each chain's first firing (a firing no code holds is a chain alone)
-    lengths = np.diff(np.append(starts, n))
-    slot = index - np.repeat(starts, lengths)  # place on its chain, from 0
-    left = np.repeat(starts + lengths, lengths) - index  # firings from this one to its chain's end
-    first = np.flatnonzero(fits & (slot % per_row == 0))  # the firings rows start with
-    count = np.minimum(left[first], per_row)  # a row holds first, first + 1, ... first + count - 1
-    table = np.zeros((len(first), 2 + 2 * per_row), dtype=np.int64)
+    chain_start = np.maximum.accumulate(np.where(follows[:n], 0, index))  # a firing no code holds: a chain alone
+    first = np.flatnonzero(fits & ((index - chain_start) % per_row == 0))  # the firings rows start with
+    key = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
+    in_key_order = _key_order(iteration[first], key)
+    first = first[in_key_order]
+    table = np.empty((len(first), 2 + 2 * per_row), dtype=np.int64)
     table[:, 0] = run_id
     table[:, 1] = iteration[first]
-    table[:, 2] = (code[first] << KEY_BITS) | (hosv[first] << ORDER_BITS) | order[first]
+    table[:, 2] = key[in_key_order]
     table[:, 3] = before[first]
+    held = np.ones(len(first), dtype=np.int64)  # the firings each row holds: first, first + 1, ...
+    on = np.ones(len(first), dtype=bool)  # the row holds its firing first + k
     for k in range(1, per_row):
-        held = count > k
-        table[held, 2 + 2 * k] = code[first[held] + k]
-        table[held, 3 + 2 * k] = before[first[held] + k]
-    in_key_order = np.lexsort((table[:, 2], table[:, 1]))
-    return CompactRows(table[in_key_order], count[in_key_order])  # count: the firings each row holds
+        at = first + k
+        on &= follows[at]
+        held += on
+        table[:, 2 + 2 * k] = code.take(at, mode="clip") * on
+        table[:, 3 + 2 * k] = before.take(at, mode="clip") * on
+    return CompactRows(table, held)
+
+
+def _key_order(iteration: np.ndarray, key: np.ndarray) -> np.ndarray:
+    """The permutation that sorts rows by ``(iteration, key)``: one sort of a single int64 key where both fit
+    in one (always for runs of the paper's world: ``key`` spans far less than 2**63 / iterations), about
+    twice as fast as ``np.lexsort`` of the two."""
+    if not len(key):
+        return np.zeros(0, dtype=np.int64)
+    low, span = int(key.min()), int(key.max()) - int(key.min()) + 1
+    first_iteration, iterations = int(iteration.min()), int(iteration.max()) - int(iteration.min()) + 1
+    if iterations * span < 1 << 63:
+        return np.argsort((iteration - first_iteration) * span + (key - low))
+    return np.lexsort((key, iteration))
 
 
 def regroup(rows: Sequence[Sequence[int | None]], from_per_row: int, to_per_row: int) -> CompactRows:

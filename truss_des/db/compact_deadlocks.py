@@ -213,6 +213,47 @@ def snapshot_row(head: Sequence, waits: Sequence[Sequence], pending: _Pending) -
             *codes, *[None] * (SLOTS - len(codes)), *locals_, *[None] * (CLAUSES - len(locals_)))
 
 
+def known_row(head: Sequence, waits: Sequence[Sequence], texts: RunTexts) -> tuple | None:
+    """:func:`snapshot_row` for a deadlock made only of what the run has stored before: every wait's code
+    and every clause already in ``texts`` (so nothing new to assign or commit); None for any other, which
+    :func:`snapshot_row` then encodes or refuses. Most deadlocks of a run are such (four waits in five
+    repeat one seen before, and the clauses repeat more), and a few look-ups cost far less than encoding."""
+    run_id, iteration, time, kind, detected_by, reason, subkind = head
+    if len(waits) > SLOTS or type(time) is not int or type(detected_by) is not int or type(reason) is not str:
+        return None
+    known_codes, known_ids = texts.codes, texts.ids
+    codes = []
+    for hosv, wait in enumerate(waits):
+        fields = tuple(wait[3:])
+        code = known_codes.get((fields, tuple(map(type, fields)))) if wait[2] == hosv else None
+        if code is None:
+            return None
+        codes.append(code)
+    clauses = reason.split(SEPARATOR)
+    if len(clauses) > CLAUSES:
+        return None
+    locals_ = []
+    for clause in clauses:
+        local = known_ids.get((CLAUSE, clause))
+        if local is None or local >= CLAUSE_LIMIT:
+            return None
+        locals_.append(local)
+    try:
+        kind_code, subkind_code = _KIND_CODES.get(kind), _SUBKIND_CODES.get(subkind)
+    except TypeError:  # an unhashable value: no word of a vocabulary
+        return None
+    if kind_code is None or subkind_code is None:
+        return None
+    return (run_id, iteration, time, kind_code, detected_by, subkind_code,
+            *codes, *_NONES[SLOTS - len(codes)], *locals_, *_NONES[CLAUSES - len(locals_)])
+
+
+# the vocabularies' codes as look-ups (what _code computes), and the padding of a row's unused slots
+_KIND_CODES = {value: code for code, value in enumerate(KINDS)}
+_SUBKIND_CODES = {None: 0, **{value: code + 1 for code, value in enumerate(SUBKINDS)}}
+_NONES = tuple((None,) * k for k in range(max(SLOTS, CLAUSES) + 1))
+
+
 def encode(heads: Iterable[Sequence], waits: Iterable[Sequence], texts_of) -> Encoded:
     """Deadlock rows and their wait rows (today's columns; in any order) as compact rows.
 
@@ -225,21 +266,29 @@ def encode(heads: Iterable[Sequence], waits: Iterable[Sequence], texts_of) -> En
     out = Encoded()
     for head in heads:
         run_id = head[0]
-        own = sorted(by_deadlock.pop((run_id, head[1]), []), key=lambda w: w[2])
-        if run_id not in dictionaries:
-            dictionaries[run_id] = texts_of(run_id)
-        pending = _Pending(dictionaries[run_id])
-        try:
-            row = snapshot_row(head, own, pending)
-        except DoesNotFit:
-            out.wide_heads.append(tuple(head))
-            out.wide_waits.extend(tuple(w) for w in own)
-            continue
-        pending.commit(run_id, out.texts)
+        own = by_deadlock.pop((run_id, head[1]), [])
+        own.sort(key=_hosv)
+        texts = dictionaries.get(run_id)
+        if texts is None:
+            texts = dictionaries[run_id] = texts_of(run_id)
+        row = known_row(head, own, texts)
+        if row is None:
+            pending = _Pending(texts)
+            try:
+                row = snapshot_row(head, own, pending)
+            except DoesNotFit:
+                out.wide_heads.append(tuple(head))
+                out.wide_waits.extend(tuple(w) for w in own)
+                continue
+            pending.commit(run_id, out.texts)
         out.snapshots.append(row)
     if by_deadlock:  # a wait whose deadlock is not in this batch: the caller's rows are inconsistent
         raise ValueError(f"waits without their deadlock: {sorted(by_deadlock)[:3]}")
     return out
+
+
+def _hosv(wait: Sequence) -> int:
+    return wait[2]
 
 
 # -- decoding, in SQL -----------------------------------------------------------------------------
