@@ -97,27 +97,24 @@ class Dictionary:
         self.ids[int(np.array(value, dtype=np.float64).view(np.int64))] = ident
 
     def ids_of(self, values: np.ndarray) -> np.ndarray:
-        """The id of every value, new values getting the next ids in order of first occurrence."""
-        bits = values.view(np.int64)
-        ids = np.zeros(len(bits), dtype=np.int64)  # 0.0: id 0
-        ids[bits == _ONE_BITS] = 1
-        others = np.flatnonzero((bits != _ZERO_BITS) & (bits != _ONE_BITS))  # only these need looking up
-        if len(others):
-            ids[others] = self._lookup(bits[others])
-        return ids
+        """The id of every value, new values getting the next ids in order of first occurrence.
 
-    def _lookup(self, bits: np.ndarray) -> np.ndarray:
-        unique, first, inverse = np.unique(bits, return_index=True, return_inverse=True)
+        A hash table (pandas' ``factorize``, which lists the distinct values in order of first occurrence)
+        finds the distinct bits; only those are looked up in the dictionary. Measured against ``np.unique``
+        (a sort): the two dictionaries in half the time, a seventh of the encoder. pandas is imported on first
+        use: a process that never stores a fired rule does not load it."""
+        import pandas  # noqa: PLC0415 - ~0.3 s, once per writing process
+
+        occurrence, distinct = pandas.factorize(values.view(np.int64))
         known = self.ids
-        found = np.fromiter(map(known.get, unique.tolist(), repeat(-1)), dtype=np.int64, count=len(unique))
-        missing = np.flatnonzero(found < 0)
+        found = np.fromiter(map(known.get, distinct.tolist(), repeat(-1)), dtype=np.int64, count=len(distinct))
+        missing = np.flatnonzero(found < 0)  # in order of first occurrence, as factorize lists them
         if len(missing):
-            missing = missing[np.argsort(first[missing], kind="stable")]
             idents = list(range(len(known), len(known) + len(missing)))
-            known.update(zip(unique[missing].tolist(), idents))
+            known.update(zip(distinct[missing].tolist(), idents))
             found[missing] = idents
-            self.new.extend(zip(idents, unique[missing].view(np.float64).tolist()))
-        return found[inverse.reshape(-1)]
+            self.new.extend(zip(idents, distinct[missing].view(np.float64).tolist()))
+        return found[occurrence]
 
 
 @dataclass
