@@ -12,12 +12,13 @@ import sqlite3
 import struct
 from pathlib import Path
 
+import numpy as np
 import pytest
 from db_support import backend_url, migrate_to, pg_url  # noqa: F401 - pg_url is a fixture
 from sqlalchemy import create_engine, inspect, text
 
 from truss_des.config import build_config
-from truss_des.db import compact, migrate
+from truss_des.db import compact, migrate, writer
 from truss_des.db.database import Database
 from truss_des.db.merge import merge_run
 from truss_des.db.store import open_store
@@ -138,6 +139,36 @@ def test_what_no_code_holds_is_stored_wide_and_known_values_keep_their_ids():
     assert len(encoded.compact) == 1 and encoded.strengths == [] and encoded.deltas == []
 
 
+def test_encoding_in_pieces_gives_the_rows_of_one_piece(monkeypatch):
+    """The encoder works CHUNK_FIRINGS firings at a time (whole iterations): the same rows in the same order,
+    the same wide rows and the same dictionary ids as in one piece."""
+    records, _ = learn(build_config(CONFIGS[1]))
+    blocks = [(record.number, record.fired_columns) for record in records]
+    for k in (0, 5):  # a position past its bits, in the middle of an HOSV's firings: stored wide
+        number, columns = blocks[k]
+        blocks[k] = (number, (*columns[:10], (*columns[10][:3], 40, *columns[10][4:]), *columns[11:]))
+    whole = compact.encode(4, blocks, compact.RunValues())
+    monkeypatch.setattr(compact, "CHUNK_FIRINGS", 40)
+    assert len(list(compact._chunks(blocks, compact.CHUNK_FIRINGS))) > 3
+    pieces = compact.encode(4, blocks, compact.RunValues())
+    assert whole.wide and pieces.wide == whole.wide
+    assert list(pieces.compact) == list(whole.compact)
+    assert (pieces.strengths, pieces.deltas) == (whole.strengths, whole.deltas)
+
+
+def test_rows_are_put_in_key_order_by_one_sort_or_by_two_where_one_key_cannot_hold_both():
+    """_key_order sorts by (iteration, key); a single int64 key made of both where they fit, np.lexsort where
+    iterations and keys span too much for one."""
+    rng = np.random.default_rng(7)
+    iteration = np.repeat(np.arange(5, 45), 30)
+    key = rng.integers(-(1 << 50), 1 << 50, len(iteration))
+    assert compact._key_order(iteration, key).tolist() == np.lexsort((key, iteration)).tolist()
+    iteration = np.array([3, 1, 1, 1 << 40, 2])
+    key = np.array([5, (1 << 62) - 1, -(1 << 62), 0, 7])
+    assert compact._key_order(iteration, key).tolist() == np.lexsort((key, iteration)).tolist() == [2, 1, 4, 0, 3]
+    assert compact._key_order(iteration[:0], key[:0]).tolist() == []
+
+
 # -- fresh runs ----------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
@@ -145,6 +176,18 @@ def test_the_view_gives_back_every_simulated_row_exactly(backend, tmp_path, requ
     """Runs stored at this revision: the view's rows are the simulation's fired rules, bit for bit."""
     url = backend_url(backend, tmp_path, request)
     with open_store(url, batch_rows=500) as store:  # small batches: dictionaries carried across batches
+        run_ids = [execute(build_config(data), store).run_id for data in CONFIGS]
+    assert view_rows(url) == simulated_rows(run_ids)
+
+
+def test_runs_stored_in_small_pieces_and_statements_read_the_same(tmp_path, monkeypatch):
+    """The encoder's pieces and the writer's statements sent a few at a time change nothing that is stored:
+    here pieces of 64 firings, statements of 4 rows, one statement a call."""
+    monkeypatch.setattr(compact, "CHUNK_FIRINGS", 64)
+    monkeypatch.setattr(writer, "PARAMETERS_PER_STATEMENT", 40)
+    monkeypatch.setattr(writer, "STATEMENTS_PER_CALL", 1)
+    url = f"sqlite:///{tmp_path / 'pieces.db'}"
+    with open_store(url) as store:
         run_ids = [execute(build_config(data), store).run_id for data in CONFIGS]
     assert view_rows(url) == simulated_rows(run_ids)
 

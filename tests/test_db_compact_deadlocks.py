@@ -117,6 +117,24 @@ def test_a_repeated_wait_reuses_its_code_but_only_for_the_same_types():
     assert floated.snapshots == [] and len(floated.wide_waits) == 1
 
 
+def test_a_deadlock_made_of_what_the_run_stored_is_looked_up_to_the_row_encoding_gives():
+    """known_row, the look-up of a deadlock whose waits and clauses the run has stored, gives snapshot_row's
+    row; a wait whose numbers only equal an int, or a head no row holds, is not looked up (and goes wide)."""
+    texts = cd.RunTexts()
+    first = cd.encode([_head()], [_wait(0), _wait(1, holding=3)], lambda run: texts)
+    head, waits = _head(iteration=5), [_wait(0, iteration=5), _wait(1, iteration=5, holding=3)]
+    looked_up = cd.known_row(head, waits, texts)
+    assert looked_up is not None and looked_up == cd.snapshot_row(head, waits, cd._Pending(texts))
+    assert looked_up[6:8] == first.snapshots[0][6:8] and looked_up[:2] == (1, 5)
+    for changed in ({"holding": 3.0}, {"since": True}, {"position": 3.0}):
+        odd = [waits[0], _wait(1, iteration=5, **{"holding": 3, **changed})]
+        assert cd.known_row(head, odd, texts) is None
+        out = cd.encode([head], odd, lambda run: texts)
+        assert out.snapshots == [] and out.wide_waits == odd
+    for changed in ({"time": 2.5}, {"kind": ["a"]}, {"subkind": "new_pattern"}, {"reason": "a clause never seen"}):
+        assert cd.known_row(_head(iteration=5, **changed), waits, texts) is None
+
+
 def test_a_wait_without_its_deadlock_is_an_error():
     with pytest.raises(ValueError, match="waits without their deadlock"):
         cd.encode([_head(iteration=5)], [_wait(0)], lambda run: cd.RunTexts())

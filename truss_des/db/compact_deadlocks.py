@@ -43,6 +43,7 @@ HEAD_COLUMNS = ("run_id", "iteration", "time", "kind", "detected_by", "reason", 
 WAIT_COLUMNS = ("run_id", "iteration", "hosv", "position", "location", "place", "holding", "task",
                 "waiting_for", "target", "since", "blocked_by", "fault")
 
+WAIT_FIELDS = len(WAIT_COLUMNS) - 3  # a wait's own fields: all but run_id, iteration and hosv
 SLOTS = 10  # HOSVs a row holds (w0 .. w9): the paper's teams are 5 to 10
 CLAUSES = 10  # reason clauses a row holds (r0 .. r9): at most one per HOSV, plus a tail
 WAIT_SLOTS = tuple(f"w{k}" for k in range(SLOTS))
@@ -97,7 +98,9 @@ class RunTexts:
     ids: dict[tuple[int, str], int] = field(default_factory=dict)
     next_local: list[int] = field(default_factory=lambda: [1] * TAGS)
     # a wait's fields (all but run, iteration and HOSV) -> its code, for waits of committed rows: four in five
-    # waits of a run repeat one seen before, and a look-up is far cheaper than encoding
+    # waits of a run repeat one seen before, and a look-up is far cheaper than encoding. Only a wait whose
+    # numbers are ints is looked up (_cacheable): 1.0 == 1 == True, but only an int comes back as it was; a
+    # code is only ever made for such a wait, and its texts are str, which equal nothing but a str
     codes: dict[tuple, int] = field(default_factory=dict)
 
     @property
@@ -176,11 +179,18 @@ def _small(value, offset: int, bits: int, nullable: bool) -> int:
     return stored
 
 
+def _cacheable(fields: tuple) -> bool:
+    """The wait's numbers (position, location, holding, since) are ints or, where allowed, None: then an
+    equal wait is the same wait, and its code may be looked up (see :attr:`RunTexts.codes`)."""
+    holding, since = fields[3], fields[7]
+    return (type(fields[0]) is int and type(fields[1]) is int and (holding is None or type(holding) is int)
+            and (since is None or type(since) is int))
+
+
 def wait_code(wait: Sequence, pending: _Pending) -> int:
     """The code of one ``deadlock_waits`` row (``WAIT_COLUMNS`` order); raises :class:`DoesNotFit`."""
     fields = tuple(wait[3:])
-    key = (fields, tuple(map(type, fields)))  # typed: 1.0 == 1 == True, but only an int comes back as it was
-    known = pending.texts.codes.get(key)
+    known = pending.texts.codes.get(fields) if len(fields) == WAIT_FIELDS and _cacheable(fields) else None
     if known is not None:
         return known
     position, location, place, holding, task, waiting_for, target, since, blocked_by, fault = fields
@@ -194,7 +204,7 @@ def wait_code(wait: Sequence, pending: _Pending) -> int:
             | _small(since, 1, SINCE_BITS, True) << SINCE_SHIFT)
     for (tag, shift, bits), text in zip(TEXT_FIELDS, (place, task, target, blocked_by)):
         code |= pending.local(tag, text, 1 << bits) << shift
-    pending.codes[key] = code
+    pending.codes[fields] = code  # its numbers are ints: _small refused anything else
     return code
 
 
@@ -225,7 +235,8 @@ def known_row(head: Sequence, waits: Sequence[Sequence], texts: RunTexts) -> tup
     codes = []
     for hosv, wait in enumerate(waits):
         fields = tuple(wait[3:])
-        code = known_codes.get((fields, tuple(map(type, fields)))) if wait[2] == hosv else None
+        cacheable = wait[2] == hosv and len(fields) == WAIT_FIELDS and _cacheable(fields)
+        code = known_codes.get(fields) if cacheable else None
         if code is None:
             return None
         codes.append(code)

@@ -70,6 +70,8 @@ FAULT_COLUMNS = ("run_id", "iteration", "hosv", "event", "step", "mode", "origin
 # statements cost less per row (measured on SQLite 3.40: ~10% less insert time than 100 rows each), and
 # 3000 stays far below SQLite's limit (32766 since 3.32) and PostgreSQL's (65535)
 PARAMETERS_PER_STATEMENT = 3000
+# multi-row statements whose parameters an int64 array gives at a time (see _execute_rows): 16 x 3000 values
+STATEMENTS_PER_CALL = 16
 
 
 NO_FIRED: tuple[tuple, ...] = ()  # an entry's fired-rule columns at a level that stores none
@@ -298,21 +300,29 @@ def bulk_insert(connection: Connection, table: str, columns: tuple[str, ...], ro
 
 def _execute_rows(connection: Connection, mark: str, table: str, columns: tuple[str, ...], rows,
                   rows_per_statement: int | None) -> None:
-    """INSERT ``rows`` (tuples, or an int64 array) in statements of ``rows_per_statement`` rows."""
+    """INSERT ``rows`` (tuples, or an int64 array) in statements of ``rows_per_statement`` rows.
+
+    An array's parameters are made Python ints :data:`STATEMENTS_PER_CALL` statements at a time, not all at
+    once: a batch's ~800 000 ints would be ~25 MB of objects alive together, the memory faulted in afresh
+    each batch, where a few hundred kB are reused from the processor's cache."""
     width = len(columns)
     one = "(" + ", ".join([mark] * width) + ")"
     head = f"INSERT INTO {table} ({', '.join(columns)}) VALUES "
     k = max(1, PARAMETERS_PER_STATEMENT // width if rows_per_statement is None else rows_per_statement)
     whole = len(rows) - len(rows) % k if k > 1 else 0
-    if isinstance(rows, np.ndarray):  # the flat parameters of k rows are a reshape of the array
-        flat, rest = rows[:whole].reshape(-1, k * width).tolist(), rows[whole:].tolist()
-    else:
-        flat = [tuple(chain.from_iterable(rows[i:i + k])) for i in range(0, whole, k)]
-        rest = rows[whole:]
     cursor = connection.connection.cursor()
     try:
-        if flat:
-            cursor.executemany(head + ", ".join([one] * k), flat)
+        if isinstance(rows, np.ndarray):  # the flat parameters of k rows are a reshape of the array
+            step = k * STATEMENTS_PER_CALL
+            for start in range(0, whole, step):
+                cursor.executemany(head + ", ".join([one] * k),
+                                   rows[start:min(start + step, whole)].reshape(-1, k * width).tolist())
+            rest = rows[whole:].tolist()
+        else:
+            flat = [tuple(chain.from_iterable(rows[i:i + k])) for i in range(0, whole, k)]
+            if flat:
+                cursor.executemany(head + ", ".join([one] * k), flat)
+            rest = rows[whole:]
         if rest:
             cursor.executemany(head + one, rest)
     finally:
