@@ -20,7 +20,8 @@ from sqlalchemy import create_engine, inspect, text
 from truss_des.config import build_config
 from truss_des.db import compact, migrate, writer
 from truss_des.db.database import Database
-from truss_des.db.merge import merge_run
+from truss_des.db.engine import make_scratch
+from truss_des.db.merge import MergeError, broken_references, merge_run
 from truss_des.db.store import open_store
 from truss_des.db.writer import FIRED_COLUMNS, fired_rows
 from truss_des.runner import execute
@@ -190,6 +191,38 @@ def test_runs_stored_in_small_pieces_and_statements_read_the_same(tmp_path, monk
     with open_store(url) as store:
         run_ids = [execute(build_config(data), store).run_id for data in CONFIGS]
     assert view_rows(url) == simulated_rows(run_ids)
+
+
+def test_a_scratch_file_is_written_without_row_checks_and_refused_whole_when_a_row_lacks_its_parent(tmp_path):
+    """A sweep worker's scratch store does not check foreign keys row by row; the merge checks the file's
+    references once, by distinct keys, and refuses a file with an orphan row before copying anything."""
+    part, main = tmp_path / "part.db", tmp_path / "main.db"
+    with Database.of(part).connect() as connection:  # what open_store(..., scratch=True) does to its connection
+        make_scratch(connection)
+        assert connection.exec_driver_sql("PRAGMA foreign_keys").scalar() == 0
+    with open_store(part, scratch=True) as store:
+        execute(build_config(CONFIGS[2]), store)
+    with sqlite3.connect(part) as connection:  # an iteration the file does not have
+        connection.execute("INSERT INTO fired_compact (run_id, iteration, code1, before1) VALUES (1, 999, 5, 0)")
+    with open_store(main) as store:
+        run_id = store.begin_run(build_config(CONFIGS[2]))
+    with pytest.raises(MergeError, match=r"fired_compact\(run_id, iteration\) -> iterations\(run_id, number\)"):
+        merge_run(Database.of(main), part, run_id)
+    with sqlite3.connect(main) as connection:
+        assert connection.execute("SELECT count(*) FROM iterations").fetchone() == (0,)
+        assert connection.execute("SELECT status FROM runs WHERE id = ?", (run_id,)).fetchone() == ("running",)
+
+
+def test_broken_references_follow_implied_primary_keys_and_skip_null_keys():
+    connection = sqlite3.connect(":memory:")
+    connection.executescript("""
+        CREATE TABLE parent (a INTEGER, b INTEGER, PRIMARY KEY (a, b));
+        CREATE TABLE child (x INTEGER, y INTEGER, FOREIGN KEY (x, y) REFERENCES parent);
+        INSERT INTO parent VALUES (1, 2);
+        INSERT INTO child VALUES (1, 2), (1, NULL), (NULL, 7);""")
+    assert broken_references(connection, "main") == []
+    connection.execute("INSERT INTO child VALUES (1, 3)")
+    assert broken_references(connection, "main") == ["child(x, y) -> parent(a, b)"]
 
 
 def test_one_iteration_is_fetched_through_the_key_of_both_tables(tmp_path):

@@ -84,12 +84,19 @@ def make_scratch(connection) -> None:
     whole iterations only, as the sweep's salvage of interrupted runs expects; only a crash of the
     operating system could corrupt it, and then the sweep's scratch folder is gone too. Measured on a
     default run's file: about 0.03 s less wall time of the ~0.34 s it takes to store it (the fsyncs of
-    checkpointing the WAL), no less CPU."""
+    checkpointing the WAL), no less CPU.
+
+    No per-row foreign-key checks either (``foreign_keys = OFF``): each is a b-tree seek in the parent
+    table (measured: 123 M of a run's 1.68 G instructions of storing, ~1 % of its simulation). The sweep
+    process checks the file's references once, by distinct keys, before it copies the run
+    (:func:`truss_des.db.merge.broken_references`)."""
     if connection.dialect.name != "sqlite":
         return
     if connection.in_transaction():
         connection.commit()
-    connection.connection.driver_connection.execute("PRAGMA synchronous = OFF")
+    raw = connection.connection.driver_connection
+    raw.execute("PRAGMA synchronous = OFF")
+    raw.execute("PRAGMA foreign_keys = OFF")
 
 
 def _sqlite_on_begin(connection) -> None:

@@ -12,7 +12,13 @@ file, all in one ``BEGIN IMMEDIATE`` transaction that also sets the run's final 
 at any moment leaves either the whole run or a ``running`` row the next sweep redoes. The connection is
 the store's (:meth:`Database.connect <truss_des.db.database.Database.connect>`: its pragmas, its
 ``BEGIN IMMEDIATE``, its error messages), with two settings of the merge's own: a longer busy timeout,
-and no per-row foreign-key checks (the rows were checked when the worker's store wrote them).
+and no per-row foreign-key checks.
+
+Foreign keys are checked once per file instead (:func:`broken_references`): a worker's scratch store
+writes without per-row checks (:func:`truss_des.db.engine.make_scratch`; a check is a b-tree seek for
+every row, ~1 % of a run's simulation time), so before anything is copied, every distinct key a table
+refers by is looked up in its parent table — a thousand look-ups for a run's thousand iterations, not one
+for each of its ~80 000 fired-rule rows. A file that fails is a bug of the writer, refused whole.
 
 The copy follows the schema rather than naming its columns: every table whose foreign keys lead
 (directly or through other tables) to ``runs.id`` has those columns rewritten to the new run id, and
@@ -67,6 +73,33 @@ def run_id_columns(connection: sqlite3.Connection, schema: str = "main") -> dict
     return {table: columns for table, columns in holds.items() if columns}
 
 
+def broken_references(connection: sqlite3.Connection, schema: str) -> list[str]:
+    """The foreign keys of ``schema``'s tables that some row breaks (its key, all columns not NULL, is not
+    in the parent table), as ``"table(columns) -> parent(columns)"``; empty when every row has its parent.
+
+    Each distinct key is looked up once (``SELECT DISTINCT`` over the referring columns, which for the trace
+    tables are a prefix of their primary key, so SQLite reads them in order, without sorting)."""
+    broken = []
+    for table in _tables(connection, schema):
+        keys: dict[int, tuple[str, list[tuple[str, str | None]]]] = {}
+        for row in connection.execute(f'PRAGMA {schema}.foreign_key_list("{table}")'):
+            keys.setdefault(row[0], (row[2], []))[1].append((row[3], row[4]))  # id -> (parent, [(from, to)])
+        for parent, pairs in keys.values():
+            if any(to is None for _, to in pairs):  # the parent's primary key, implied
+                primary = [r[1] for r in sorted(connection.execute(f'PRAGMA {schema}.table_info("{parent}")'),
+                                                key=lambda r: r[5]) if r[5]]
+                pairs = [(column, to) for (column, _), to in zip(pairs, primary)]
+            own = ", ".join(f'"{column}"' for column, _ in pairs)
+            present = " AND ".join(f'k."{column}" IS NOT NULL' for column, _ in pairs)
+            match = " AND ".join(f'p."{to}" = k."{column}"' for column, to in pairs)
+            found = connection.execute(
+                f'SELECT 1 FROM (SELECT DISTINCT {own} FROM {schema}."{table}") k WHERE {present} AND NOT EXISTS '
+                f'(SELECT 1 FROM {schema}."{parent}" p WHERE {match}) LIMIT 1').fetchone()
+            if found:
+                broken.append(f"{table}({', '.join(c for c, _ in pairs)}) -> {parent}({', '.join(t for _, t in pairs)})")
+    return broken
+
+
 def merge_run(main: Database, part: Path, run_id: int) -> int:
     """Copy the single run stored in ``part`` into ``main`` (a SQLite file) as run ``run_id``; return rows copied.
 
@@ -93,6 +126,9 @@ def _copy(connection: sqlite3.Connection, run_id: int) -> int:
     runs = connection.execute("SELECT id FROM part.runs").fetchall()
     if len(runs) != 1:
         raise MergeError(f"a worker's run file must hold exactly one run, found {len(runs)}")
+    broken = broken_references(connection, "part")
+    if broken:
+        raise MergeError(f"a worker's run file has rows without their parent row: {'; '.join(broken)}")
     if connection.execute("SELECT count(*) FROM main.runs WHERE id = ?", (run_id,)).fetchone()[0] != 1:
         raise MergeError(f"run {run_id} was not begun in the main database")
     source_tables = set(_tables(connection, "part"))
