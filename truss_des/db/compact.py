@@ -29,8 +29,8 @@ values, so every query written against the old table runs unchanged; a filter on
 ``iteration`` reaches the key of both tables.
 
 The encoder works on whole columns with numpy (:func:`encode`): a Python loop per firing would cost
-several times the insert it feeds (at four firings a row it costs about half what the insert does;
-converting the trace's tuples into arrays is the biggest part). The
+several times the insert it feeds (at four firings a row, in pieces of whole iterations, it costs about
+two thirds of what the insert does; converting the trace's tuples into arrays is the biggest part). The
 decoder is SQL only, so the schema needs nothing but the database to be read.
 """
 

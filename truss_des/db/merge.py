@@ -96,7 +96,8 @@ def broken_references(connection: sqlite3.Connection, schema: str) -> list[str]:
                 f'SELECT 1 FROM (SELECT DISTINCT {own} FROM {schema}."{table}") k WHERE {present} AND NOT EXISTS '
                 f'(SELECT 1 FROM {schema}."{parent}" p WHERE {match}) LIMIT 1').fetchone()
             if found:
-                broken.append(f"{table}({', '.join(c for c, _ in pairs)}) -> {parent}({', '.join(t for _, t in pairs)})")
+                referring, referred = ", ".join(c for c, _ in pairs), ", ".join(t for _, t in pairs)
+                broken.append(f"{table}({referring}) -> {parent}({referred})")
     return broken
 
 
