@@ -133,6 +133,10 @@ def test_a_deadlock_made_of_what_the_run_stored_is_looked_up_to_the_row_encoding
         assert out.snapshots == [] and out.wide_waits == odd
     for changed in ({"time": 2.5}, {"kind": ["a"]}, {"subkind": "new_pattern"}, {"reason": "a clause never seen"}):
         assert cd.known_row(_head(iteration=5, **changed), waits, texts) is None
+    unhashable = [_wait(0, iteration=5, place=["x"]), _wait(2, iteration=5)]  # and HOSVs not numbered 0, 1
+    assert cd.known_row(head, unhashable, texts) is None
+    out = cd.encode([head], unhashable, lambda run: texts)
+    assert out.snapshots == [] and out.wide_waits == unhashable
 
 
 def test_a_wait_without_its_deadlock_is_an_error():

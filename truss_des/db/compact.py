@@ -236,7 +236,8 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
     The iterations are encoded :data:`CHUNK_FIRINGS` firings at a time (whole iterations: a row never
     spans two) and the rows joined at the end: the same rows in the same order as in one piece, since
     the chunks follow each other in trace order and the dictionaries give ids in order of first
-    occurrence either way."""
+    occurrence either way. Both callers (the writer's buffer, migration 0007) give the iterations in
+    ascending order; given in another, the rows are the same but each piece is in key order on its own."""
     blocks = [(number, columns) for number, columns in blocks if columns and columns[0]]
     if not blocks:
         return Encoded([], [], [], [])

@@ -233,13 +233,16 @@ def known_row(head: Sequence, waits: Sequence[Sequence], texts: RunTexts) -> tup
         return None
     known_codes, known_ids = texts.codes, texts.ids
     codes = []
-    for hosv, wait in enumerate(waits):
-        fields = tuple(wait[3:])
-        cacheable = wait[2] == hosv and len(fields) == WAIT_FIELDS and _cacheable(fields)
-        code = known_codes.get(fields) if cacheable else None
-        if code is None:
-            return None
-        codes.append(code)
+    try:
+        for hosv, wait in enumerate(waits):
+            fields = tuple(wait[3:])
+            cacheable = wait[2] == hosv and len(fields) == WAIT_FIELDS and _cacheable(fields)
+            code = known_codes.get(fields) if cacheable else None
+            if code is None:
+                return None
+            codes.append(code)
+    except TypeError:  # an unhashable field: snapshot_row refuses (or raises) as it always did
+        return None
     clauses = reason.split(SEPARATOR)
     if len(clauses) > CLAUSES:
         return None

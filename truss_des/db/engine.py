@@ -89,7 +89,8 @@ def make_scratch(connection) -> None:
     No per-row foreign-key checks either (``foreign_keys = OFF``): each is a b-tree seek in the parent
     table (measured: 123 M of a run's 1.68 G instructions of storing, ~1 % of its simulation). The sweep
     process checks the file's references once, by distinct keys, before it copies the run
-    (:func:`truss_des.db.merge.broken_references`)."""
+    (:func:`truss_des.db.merge.broken_references`). A connection SQLAlchemy opens again (after an
+    interruption invalidated this one) has the normal settings: slower, never less safe."""
     if connection.dialect.name != "sqlite":
         return
     if connection.in_transaction():

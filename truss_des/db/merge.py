@@ -111,6 +111,9 @@ def merge_run(main: Database, part: Path, run_id: int) -> int:
         raw.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
         raw.execute("PRAGMA foreign_keys = OFF")
         raw.execute("ATTACH DATABASE ? AS part", (str(part),))
+        broken = broken_references(raw, "part")  # before BEGIN IMMEDIATE: the main database is not locked meanwhile
+        if broken:
+            raise MergeError(f"a worker's run file has rows without their parent row: {'; '.join(broken)}")
         with connection.begin():  # BEGIN IMMEDIATE; rolled back on any exception, an interruption included
             copied = _copy(raw, run_id)
         raw.execute("DETACH DATABASE part")
@@ -127,9 +130,6 @@ def _copy(connection: sqlite3.Connection, run_id: int) -> int:
     runs = connection.execute("SELECT id FROM part.runs").fetchall()
     if len(runs) != 1:
         raise MergeError(f"a worker's run file must hold exactly one run, found {len(runs)}")
-    broken = broken_references(connection, "part")
-    if broken:
-        raise MergeError(f"a worker's run file has rows without their parent row: {'; '.join(broken)}")
     if connection.execute("SELECT count(*) FROM main.runs WHERE id = ?", (run_id,)).fetchone()[0] != 1:
         raise MergeError(f"run {run_id} was not begun in the main database")
     source_tables = set(_tables(connection, "part"))
