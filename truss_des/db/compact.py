@@ -186,18 +186,15 @@ class Encoded:
 
 
 def _ints(columns: list[tuple], count: int) -> np.ndarray:
-    """Columns of Python ints as one int64 array. Most trace columns hold small non-negative ints, which
-    ``bytes`` converts in C about four times faster than ``np.fromiter``; any other value (None, a
-    negative or larger number) falls back to the general conversion, which raises on None."""
-    try:
-        return np.frombuffer(b"".join(map(bytes, columns)), dtype=np.uint8).astype(np.int64)
-    except (TypeError, ValueError):
-        return np.fromiter(chain.from_iterable(columns), dtype=np.int64, count=count)
+    """Columns of Python ints as one int64 array (:func:`_small_ints`, widened)."""
+    return _small_ints(columns, count).astype(np.int64, copy=False)
 
 
 def _small_ints(columns: list[tuple], count: int) -> np.ndarray:
-    """Like :func:`_ints`, but uint8 when every value fits a byte (no widening: the encoder combines such
-    fields in one byte before it shifts them into place)."""
+    """Columns of Python ints as one array: uint8 when every value fits a byte, which ``bytes`` converts in
+    C about four times faster than ``np.fromiter`` (the encoder combines such fields in one byte before it
+    shifts them into place); any other value (None, a negative or larger number) falls back to the general
+    conversion into int64, which raises on None."""
     try:
         return np.frombuffer(b"".join(map(bytes, columns)), dtype=np.uint8)
     except (TypeError, ValueError):
@@ -247,8 +244,7 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
         tables.append(rows.table)
         held.append(rows.held)
         wide += chunk_wide
-    compact = CompactRows(tables[0], held[0]) if len(tables) == 1 else CompactRows(np.concatenate(tables),
-                                                                                    np.concatenate(held))
+    compact = CompactRows(np.concatenate(tables), np.concatenate(held))
     strengths = [(run_id, ident, value) for ident, value in values.strengths.new]
     deltas = [(run_id, ident, value) for ident, value in values.deltas.new]
     values.strengths.new, values.deltas.new = [], []

@@ -210,7 +210,7 @@ def wait_code(wait: Sequence, pending: _Pending) -> int:
 
 def snapshot_row(head: Sequence, waits: Sequence[Sequence], pending: _Pending) -> tuple:
     """The ``deadlock_snapshots`` row of one deadlock (``HEAD_COLUMNS`` order) and its waits (by HOSV)."""
-    run_id, iteration, time, kind, detected_by, reason, subkind = head
+    _, _, time, kind, detected_by, reason, subkind = head  # run_id, iteration: the row's key, by _row
     if (len(waits) > SLOTS or [w[2] for w in waits] != list(range(len(waits))) or not isinstance(reason, str)
             or any(type(v) is not int for v in (time, detected_by))):
         raise DoesNotFit
@@ -219,8 +219,17 @@ def snapshot_row(head: Sequence, waits: Sequence[Sequence], pending: _Pending) -
         raise DoesNotFit
     codes = [wait_code(w, pending) for w in waits]
     locals_ = [pending.local(CLAUSE, c, CLAUSE_LIMIT) for c in clauses]
-    return (run_id, iteration, time, _code(KINDS, kind, offset=0), detected_by, _code(SUBKINDS, subkind),
-            *codes, *[None] * (SLOTS - len(codes)), *locals_, *[None] * (CLAUSES - len(locals_)))
+    return _row(head, _code(KINDS, kind, offset=0), _code(SUBKINDS, subkind), codes, locals_)
+
+
+def _row(head: Sequence, kind: int, subkind: int, codes: list[int], locals_: list[int]) -> tuple:
+    """A ``deadlock_snapshots`` row (``SNAPSHOT_COLUMNS`` order): the head's key, time and detector, the
+    vocabulary codes, the waits' codes and the clauses' ids, unused slots NULL."""
+    return (head[0], head[1], head[2], kind, head[4], subkind,
+            *codes, *_NONES[SLOTS - len(codes)], *locals_, *_NONES[CLAUSES - len(locals_)])
+
+
+_NONES = tuple((None,) * k for k in range(max(SLOTS, CLAUSES) + 1))  # the padding of a row's unused slots
 
 
 def known_row(head: Sequence, waits: Sequence[Sequence], texts: RunTexts) -> tuple | None:
@@ -228,7 +237,7 @@ def known_row(head: Sequence, waits: Sequence[Sequence], texts: RunTexts) -> tup
     and every clause already in ``texts`` (so nothing new to assign or commit); None for any other, which
     :func:`snapshot_row` then encodes or refuses. Most deadlocks of a run are such (four waits in five
     repeat one seen before, and the clauses repeat more), and a few look-ups cost far less than encoding."""
-    run_id, iteration, time, kind, detected_by, reason, subkind = head
+    _, _, time, kind, detected_by, reason, subkind = head  # run_id, iteration: the row's key, by _row
     if len(waits) > SLOTS or type(time) is not int or type(detected_by) is not int or type(reason) is not str:
         return None
     known_codes, known_ids = texts.codes, texts.ids
@@ -253,19 +262,9 @@ def known_row(head: Sequence, waits: Sequence[Sequence], texts: RunTexts) -> tup
             return None
         locals_.append(local)
     try:
-        kind_code, subkind_code = _KIND_CODES.get(kind), _SUBKIND_CODES.get(subkind)
-    except TypeError:  # an unhashable value: no word of a vocabulary
+        return _row(head, _code(KINDS, kind, offset=0), _code(SUBKINDS, subkind), codes, locals_)
+    except DoesNotFit:  # a word of no vocabulary
         return None
-    if kind_code is None or subkind_code is None:
-        return None
-    return (run_id, iteration, time, kind_code, detected_by, subkind_code,
-            *codes, *_NONES[SLOTS - len(codes)], *locals_, *_NONES[CLAUSES - len(locals_)])
-
-
-# the vocabularies' codes as look-ups (what _code computes), and the padding of a row's unused slots
-_KIND_CODES = {value: code for code, value in enumerate(KINDS)}
-_SUBKIND_CODES = {None: 0, **{value: code + 1 for code, value in enumerate(SUBKINDS)}}
-_NONES = tuple((None,) * k for k in range(max(SLOTS, CLAUSES) + 1))
 
 
 def encode(heads: Iterable[Sequence], waits: Iterable[Sequence], texts_of) -> Encoded:

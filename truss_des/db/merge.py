@@ -54,13 +54,22 @@ def _columns(connection: sqlite3.Connection, schema: str, table: str) -> list[st
     return [row[1] for row in connection.execute(f'PRAGMA {schema}.table_info("{table}")')]
 
 
+ForeignKey = tuple[str, list[tuple[str, str | None]]]  # the referred table, and (column, referred column) pairs
+
+
+def _foreign_keys(connection: sqlite3.Connection, schema: str, table: str) -> list[ForeignKey]:
+    """``table``'s foreign keys: for each, the table it refers to and its ``(column, referred column)`` pairs
+    (the referred column None where the parent's primary key is implied)."""
+    keys: dict[int, ForeignKey] = {}
+    for row in connection.execute(f'PRAGMA {schema}.foreign_key_list("{table}")'):  # id, seq, table, from, to
+        keys.setdefault(row[0], (row[2], []))[1].append((row[3], row[4]))
+    return list(keys.values())
+
+
 def run_id_columns(connection: sqlite3.Connection, schema: str = "main") -> dict[str, set[str]]:
     """For every table, the columns that hold a ``runs.id`` (followed through composite foreign keys)."""
-    tables = _tables(connection, schema)
-    links: list[tuple[str, str, str, str]] = []
-    for table in tables:
-        for row in connection.execute(f'PRAGMA {schema}.foreign_key_list("{table}")'):
-            links.append((table, row[3], row[2], row[4]))  # (table, from, referred table, to)
+    links = [(table, column, referred, to) for table in _tables(connection, schema)
+             for referred, pairs in _foreign_keys(connection, schema, table) for column, to in pairs]
     holds: dict[str, set[str]] = {RUNS: {"id"}}
     changed = True
     while changed:
@@ -81,10 +90,7 @@ def broken_references(connection: sqlite3.Connection, schema: str) -> list[str]:
     tables are a prefix of their primary key, so SQLite reads them in order, without sorting)."""
     broken = []
     for table in _tables(connection, schema):
-        keys: dict[int, tuple[str, list[tuple[str, str | None]]]] = {}
-        for row in connection.execute(f'PRAGMA {schema}.foreign_key_list("{table}")'):
-            keys.setdefault(row[0], (row[2], []))[1].append((row[3], row[4]))  # id -> (parent, [(from, to)])
-        for parent, pairs in keys.values():
+        for parent, pairs in _foreign_keys(connection, schema, table):
             if any(to is None for _, to in pairs):  # the parent's primary key, implied
                 primary = [r[1] for r in sorted(connection.execute(f'PRAGMA {schema}.table_info("{parent}")'),
                                                 key=lambda r: r[5]) if r[5]]
@@ -158,7 +164,7 @@ def _copy(connection: sqlite3.Connection, run_id: int) -> int:
 
 def _depth(connection: sqlite3.Connection, table: str, seen: frozenset[str] = frozenset()) -> int:
     """Parents before children, so the foreign keys hold at every insert."""
-    referred = {row[2] for row in connection.execute(f'PRAGMA part.foreign_key_list("{table}")')} - {table}
+    referred = {parent for parent, _ in _foreign_keys(connection, "part", table)} - {table}
     if not referred or table in seen:
         return 0
     return 1 + max(_depth(connection, parent, seen | {table}) for parent in referred)
