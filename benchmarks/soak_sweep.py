@@ -20,6 +20,7 @@ import hashlib
 import json
 import os
 import random
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -118,7 +119,30 @@ def orphans(pids: list[int], within: float = 15.0) -> int:
         except OSError:
             command = "?"
         print(f"orphan {pid}: {command[:200]}", file=sys.stderr)
+        print(where(pid), file=sys.stderr)
     return len(left)
+
+
+def where(pid: int) -> str:
+    """Where a live process is stuck, for the failure message: each thread's state, kernel wait channel and
+    signal masks (from /proc), and its Python stacks when ``py-spy`` is installed."""
+    lines = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("[0-9]*")):
+        try:
+            status = dict(line.split(":", 1) for line in (task / "status").read_text().splitlines() if ":" in line)
+            fields = " ".join(f"{k}={status[k].strip()}" for k in ("State", "SigPnd", "ShdPnd", "SigBlk", "SigCgt")
+                              if k in status)
+            lines.append(f"  thread {task.name}: {fields} wchan={(task / 'wchan').read_text()}")
+        except OSError:
+            continue
+    spy = shutil.which("py-spy")
+    if spy:
+        try:
+            done = subprocess.run([spy, "dump", "--pid", str(pid)], capture_output=True, text=True, timeout=20)
+            lines.append(done.stdout + done.stderr)
+        except (OSError, subprocess.SubprocessError) as exc:
+            lines.append(f"  py-spy: {exc}")
+    return "\n".join(lines)
 
 
 def wait_for_progress(db: Path, complete: int, process: subprocess.Popen, deadline: float) -> None:

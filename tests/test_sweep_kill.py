@@ -9,6 +9,7 @@ workers included, as Ctrl-C in a terminal does).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sqlite3
@@ -158,6 +159,54 @@ def test_a_signal_to_the_whole_process_group_exits_130_keeps_finished_runs_and_r
     done = subprocess.run(command(config, db), capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "0 failed" in done.stdout and "reused" in done.stdout
+    runs = stored_runs(db)
+    assert len(runs) == 12 and {row["status"] for row in runs.values()} == {"complete"}
+    assert_same_results(db, reference)
+
+
+SLOW_START = """import os, time
+time.sleep(float(os.environ.get("TRUSS_DES_TEST_SLOW_START", "0")))
+"""
+
+
+def _signal_bits(pid: int, field: str) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1], 16)
+    raise AssertionError(f"no {field} in /proc/{pid}/status")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_ctrl_c_landing_in_a_worker_still_starting_is_discarded_and_the_sweep_completes(tmp_path, reference):
+    """Every Python the sweep starts sleeps 2 s as it starts (a ``sitecustomize`` on PYTHONPATH): a worker
+    caught there — before its initializer ignores SIGINT — has SIGINT and SIGTERM blocked, and a SIGINT sent
+    to it then is discarded: the worker starts, the sweep exits 0 with all 12 runs identical to the
+    reference, and nothing printed a traceback (before, the worker died in multiprocessing's start-up)."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(SLOW_START)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(site), os.environ.get("PYTHONPATH")])),
+           "TRUSS_DES_TEST_SLOW_START": "2"}
+    config = tmp_path / "sweep.toml"
+    config.write_text(TOML)
+    db = tmp_path / "slow.db"
+    process = subprocess.Popen(command(config, db), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=env)
+    deadline = time.monotonic() + 60
+    worker = None
+    while worker is None and process.poll() is None and time.monotonic() < deadline:
+        for pid in children(process.pid):
+            with contextlib.suppress(OSError):
+                if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                    worker = pid
+        time.sleep(0.01)
+    assert worker is not None, "no worker process started"
+    blocked = _signal_bits(worker, "SigBlk")  # still inside the 2 s sleep: its initializer has not run
+    assert blocked & (1 << (signal.SIGINT - 1)) and blocked & (1 << (signal.SIGTERM - 1)), hex(blocked)
+    os.kill(worker, signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=120)
+    assert process.returncode == 0, stderr
+    assert "Traceback" not in stderr and "0 failed" in stdout, stdout + stderr
     runs = stored_runs(db)
     assert len(runs) == 12 and {row["status"] for row in runs.values()} == {"complete"}
     assert_same_results(db, reference)

@@ -18,7 +18,8 @@ Who owns the signals, and what each process does with them:
   for that, and Python keeps it so too; SIGTERM still stops it.
 * a sweep's pool worker: :class:`WorkerStopper` (installed by the pool's initializer). It ignores
   SIGINT, so that the sweep process alone decides when to stop; SIGTERM unwinds the run in progress
-  once, and ends an idle or orphaned worker at once.
+  once, and ends an idle or orphaned worker at once. It is started with both blocked, so that neither
+  lands before the initializer has said what they mean.
 * the background writer process (:mod:`truss_des.db.background`): it ignores both, and is started with
   both blocked (:class:`StopSignalMask`, :func:`ignore_stop_signals`), so that the main process
   decides what an interruption means and the writer commits what it was handed.
@@ -159,9 +160,14 @@ class WorkerStopper(Stopper):
         raise KeyboardInterrupt
 
     def install(self) -> WorkerStopper:
-        """Ignore SIGINT, handle SIGTERM, quiet the unraisable hook, and die with the parent process."""
+        """Ignore SIGINT, handle SIGTERM, quiet the unraisable hook, and die with the parent process.
+
+        The pool starts a worker with both signals blocked (``ProcessExecutor._submit``): they are
+        unblocked here, once they mean what they should — a SIGINT that came during start-up is
+        discarded, a SIGTERM is handled now (the worker goes)."""
         self._set(signal.SIGINT, signal.SIG_IGN)
         self._set(signal.SIGTERM, self.handle)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
         self._hook, sys.unraisablehook = sys.unraisablehook, self.unraisablehook
         die_with_parent()
         return self

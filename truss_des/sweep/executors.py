@@ -24,6 +24,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from truss_des.config import ConfigError
+from truss_des.stopping import StopSignalMask
 from truss_des.sweep.worker import RunTask, init_worker
 
 EXECUTORS = ("local", "process", "dask")
@@ -104,7 +105,7 @@ class ProcessExecutor:
         context = multiprocessing.get_context("spawn")
         self._pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=init_worker)
         try:  # a worker that cannot start breaks the pool: say why now, not with every run 'failed'
-            self._pool.submit(_started).result()
+            self._submit(_started).result()
         except BrokenProcessPool as exc:
             self.__exit__()
             raise _cannot_start(exc) from None
@@ -115,13 +116,27 @@ class ProcessExecutor:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
+    def _submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+        """``submit``, with SIGINT and SIGTERM blocked in this thread meanwhile.
+
+        The pool starts a worker inside ``submit`` when it needs one, and a child inherits the blocked
+        mask through ``exec``: a Ctrl-C to the process group that lands while the worker is still
+        starting (importing, before its initializer ignores SIGINT) then waits, and is discarded when
+        the initializer ignores it (:meth:`WorkerStopper.install`), instead of killing the worker with a
+        traceback from ``multiprocessing``'s start-up. The sweep process loses nothing: a signal that
+        comes meanwhile goes to another of its threads (the main thread's handler runs it) or waits
+        for the unblock."""
+        assert self._pool is not None, "use the executor as a context manager"
+        with StopSignalMask():
+            return self._pool.submit(fn, *args)
+
     def map(self, fn: Callable[[RunTask], Any], tasks: Iterable[RunTask]) -> Iterator[tuple[RunTask, Any]]:
         assert self._pool is not None, "use the executor as a context manager"
         futures: dict[Future, RunTask] = {}
         broken = False
         for task in tasks:
             try:
-                futures[self._pool.submit(fn, task)] = task
+                futures[self._submit(fn, task)] = task
             except BrokenProcessPool:
                 broken = True
                 yield task, WorkerLost("the process pool broke before this run started")
