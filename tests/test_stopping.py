@@ -12,9 +12,11 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from db_support import small_config
+from proc_support import alive
 from typer.testing import CliRunner
 
 from truss_des.cli.main import app
@@ -131,3 +133,58 @@ def test_a_signal_that_comes_while_the_stop_signals_are_blocked_lands_when_they_
         assert stop.signal == signal.SIGTERM
     mask.restore()  # again: harmless
     assert signal.pthread_sigmask(signal.SIG_BLOCK, ()) == before
+
+
+ORPHAN = """
+import multiprocessing, os, signal, sys, time
+
+
+def child(ready, early):
+    from truss_des.stopping import WorkerStopper
+
+    if early:  # the parent dies before this worker has installed anything (kill -9 during start-up)
+        parent = multiprocessing.parent_process().pid
+        while os.getppid() == parent:
+            time.sleep(0.01)
+    WorkerStopper().install()
+    signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGTERM])  # no signal can end this one: only the watch
+    ready.set()
+    time.sleep(120)
+
+
+if __name__ == "__main__":
+    context = multiprocessing.get_context("spawn")
+    ready = context.Event()
+    early = sys.argv[1] == "early"
+    process = context.Process(target=child, args=(ready, early))
+    process.start()
+    print(process.pid, flush=True)
+    if not early:
+        ready.wait(60)
+        print("ready", flush=True)
+    time.sleep(120)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("moment", ["early", "late"])
+def test_a_worker_whose_parent_is_killed_leaves_at_once_even_with_sigterm_blocked(tmp_path, moment):
+    """kill -9 of the parent, before the worker installed its stopper (early) or after (late, its main
+    thread asleep with SIGTERM blocked, so no signal could end it): the worker is gone within seconds."""
+    script = tmp_path / "orphan.py"
+    script.write_text(ORPHAN)
+    parent = subprocess.Popen([sys.executable, str(script), moment], stdout=subprocess.PIPE, text=True)
+    try:
+        worker = int(parent.stdout.readline())
+        if moment == "late":
+            assert parent.stdout.readline().strip() == "ready"
+        assert alive(worker)
+    finally:
+        parent.kill()
+        parent.wait(30)
+    deadline = time.monotonic() + 20
+    while alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if alive(worker):
+        os.kill(worker, signal.SIGKILL)
+        pytest.fail("the worker outlived its parent")

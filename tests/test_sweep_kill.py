@@ -94,7 +94,7 @@ def test_kill_9_at_several_points_then_resume_stores_every_run_once_and_identica
     for after in (0, 1, 4, 8):  # before the first run is stored, then after 1, 4 and 8 of 12
         code, workers = start_and_kill(config, db, after, signal.SIGKILL)
         cut_short += code == -signal.SIGKILL and complete_runs(db) < 12
-        assert_gone(workers)  # on Linux, workers die with the sweep (PR_SET_PDEATHSIG)
+        assert_gone(workers)  # workers die with the sweep (stopping.die_with_parent)
         with sqlite3.connect(db) as connection:
             assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     assert cut_short >= 3, "the sweep finished before it could be killed: make its runs longer"

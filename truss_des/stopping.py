@@ -33,9 +33,11 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import sys
+import threading
 from collections.abc import Iterable, Iterator
 from typing import Any
 
@@ -123,9 +125,9 @@ class WorkerStopper(Stopper):
 
     Ctrl-C reaches the whole process group; workers ignore it and wait for the sweep process to send
     SIGTERM, so a run is either finished or marked interrupted, never abandoned half-way by a race. A
-    SIGTERM to the whole process group reaches them directly and ends the same way. On Linux a worker
-    also gets SIGTERM when the sweep process dies (even by ``kill -9``), so no orphan keeps computing a
-    run nobody will collect.
+    SIGTERM to the whole process group reaches them directly and ends the same way. A worker also
+    leaves at once when the sweep process dies (even by ``kill -9``: :func:`die_with_parent`), so no
+    orphan keeps computing a run nobody will collect.
 
     Inside a run (:meth:`running`) SIGTERM unwinds through ``execute`` so the run is marked
     interrupted; otherwise the worker just goes (``os._exit(130)``). Only the first SIGTERM unwinds: the
@@ -149,8 +151,8 @@ class WorkerStopper(Stopper):
 
     def handle(self, signum: int, frame: object) -> None:  # noqa: ARG002 - signal handler signature
         if orphaned():
-            # the sweep process is gone (this is PR_SET_PDEATHSIG's signal): nobody will collect this run,
-            # the next sweep redoes it, so leave at once instead of unwinding through a pool that is dead
+            # the sweep process is gone (a SIGTERM to the group after it died): nobody will collect this
+            # run, the next sweep redoes it, so leave at once instead of unwinding through a pool that is dead
             os._exit(EXIT_INTERRUPTED)
         if not self._running:
             os._exit(EXIT_INTERRUPTED)  # no run to mark: just go
@@ -210,20 +212,31 @@ def orphaned() -> bool:
 
 
 def die_with_parent() -> None:
-    """On Linux, get SIGTERM when the parent process dies (``PR_SET_PDEATHSIG``), and leave at once
-    if it already has."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
+    """Leave at once (``os._exit``) when the process that started this one dies, even by ``kill -9``:
+    nobody will collect this worker's run (the next sweep redoes it), and an orphan would otherwise wait
+    on the pool's task queue forever (it holds that queue's write end itself, so it never sees an end of
+    file).
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:  # pragma: no cover - no libc: orphans then stop when they next talk to the pool
-        pass
-    # the sweep process may have died before the line above: then no signal will ever come, and an
-    # orphan would wait on the task queue forever (seen with kill -9 during the pool's start-up)
-    if orphaned():
-        os._exit(EXIT_INTERRUPTED)
+    A daemon thread waits on the parent's sentinel (:func:`multiprocessing.parent_process`): the read end
+    of a pipe whose write end the parent holds for as long as it lives, so it becomes readable when the
+    parent dies, however it dies, and at once if it is already gone (a ``kill -9`` during the pool's
+    start-up). Unlike a death signal (Linux's ``PR_SET_PDEATHSIG``, used before), this does not depend on
+    the main thread getting back to Python to run a handler, nor on the platform. The thread is started
+    with the stop signals blocked, so that they keep going to the main thread. A process that is not a
+    multiprocessing child has no such parent: nothing to watch."""
+    parent = multiprocessing.parent_process()
+    if parent is None or parent.sentinel is None:
+        return
+    watch = threading.Thread(target=_exit_when_ready, args=(parent.sentinel,), name="truss-des-parent-watch",
+                             daemon=True)
+    with StopSignalMask():
+        watch.start()
+
+
+def _exit_when_ready(sentinel: int) -> None:
+    """Block until ``sentinel`` is readable (the parent is gone), then end this process."""
+    multiprocessing.connection.wait([sentinel])
+    os._exit(EXIT_INTERRUPTED)
 
 
 # -- a child that ignores stop signals (the background writer) ------------------------------------
