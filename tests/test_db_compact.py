@@ -25,7 +25,9 @@ from truss_des.db.merge import MergeError, broken_references, merge_run
 from truss_des.db.store import open_store
 from truss_des.db.writer import FIRED_COLUMNS, fired_rows
 from truss_des.runner import execute
+from truss_des.sim import rules
 from truss_des.sim.learner import learn
+from truss_des.sim.records import FIRED_FIELDS, STATES, TRACE_FIELDS
 
 STORED_0006 = Path(__file__).parent / "data" / "schema_0006.db"  # made by tests/data/make_schema_0006.py
 KEY = "run_id, iteration, hosv, order_i"
@@ -155,6 +157,28 @@ def test_encoding_in_pieces_gives_the_rows_of_one_piece(monkeypatch):
     assert whole.wide and pieces.wide == whole.wide
     assert list(pieces.compact) == list(whole.compact)
     assert (pieces.strengths, pieces.deltas) == (whole.strengths, whole.deltas)
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=[str(k) for k in range(len(CONFIGS))])
+def test_the_simulations_trace_with_its_state_as_one_index_encodes_as_its_fired_rule_columns(config):
+    """IterationRecord.trace (the state as one index) and fired_columns (its four fields, what migration 0007
+    gives) encode to the same compact, wide and dictionary rows, a firing no code holds included."""
+    records, _ = learn(build_config(config))
+    traces = [(record.number, record.trace) for record in records]
+    fired = [(record.number, record.fired_columns) for record in records]
+    for k, blocks in ((7, traces), (10, fired)):  # a position past its bits, in iteration 3: stored wide
+        number, columns = blocks[2]
+        blocks[2] = (number, (*columns[:k], (40, *columns[k][1:]), *columns[k + 1:]))
+    by_index, by_fields = (compact.encode(3, blocks, compact.RunValues()) for blocks in (traces, fired))
+    assert by_index.wide and by_index.wide == by_fields.wide
+    assert list(by_index.compact) == list(by_fields.compact)
+    assert (by_index.strengths, by_index.deltas) == (by_fields.strengths, by_fields.deltas)
+
+
+def test_a_state_index_names_the_four_fields_rules_match():
+    """records.STATES, by which a trace's state index is split in four, numbers states as the rules do."""
+    assert [rules.state_index(*state) for state in STATES] == list(range(len(STATES)))
+    assert TRACE_FIELDS[3] == "state" and len(TRACE_FIELDS) == len(FIRED_FIELDS) - 3
 
 
 def test_rows_are_put_in_key_order_by_one_sort_or_by_two_where_one_key_cannot_hold_both():

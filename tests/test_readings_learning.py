@@ -23,7 +23,7 @@ from truss_des.runner import execute
 from truss_des.sim.agent import Agent
 from truss_des.sim.learner import LearningRun, learn, make_agents, reinforce
 from truss_des.sim.learning import apply_updates, clipped, deadlock_deltas
-from truss_des.sim.records import Outcome, fired_rules
+from truss_des.sim.records import Outcome, expand_states, fired_rules
 
 ONE_TRIANGLE = {"truss": {"triangles": 1}}
 
@@ -44,7 +44,7 @@ def test_stock_empty_rewards_the_firings_before_the_hosv_finds_the_jem_empty(run
     data = {"hosv": 3, **ONE_TRIANGLE, "learning": {"positive_on": "stock_empty"}}
     episode = run_once(data, team("builder", "builder", "connector"))
     assert episode.outcome is Outcome.COMPLETE and episode.steps == 8
-    fired = fired_rules(reinforce(build_config(data), episode))
+    fired = fired_rules(expand_states(reinforce(build_config(data), episode)))
     h1 = by_hosv(fired, 1)
     assert [(f.time, f.location, f.beams_remain) for f in h1][3:5] == [(3, 3, 1), (4, 0, 0)]
     assert [f.delta for f in h1] == [1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
@@ -67,7 +67,7 @@ def test_stock_empty_then_deadlock_applies_the_method_to_the_remainder_only(run_
             "learning": {"method": "c", "positive_on": "stock_empty"}}
     episode = run_once(data, team("builder", "builder", "idle_connector"))
     assert episode.outcome is Outcome.DEADLOCK and episode.steps == 12
-    fired = fired_rules(reinforce(build_config(data), episode))
+    fired = fired_rules(expand_states(reinforce(build_config(data), episode)))
     h1 = by_hosv(fired, 1)
     assert [f.delta for f in h1] == [1.0] * 4 + [-1 / 128, -1 / 64, -1 / 32, -1 / 16, -1 / 8, -1 / 4, -1 / 2, -1.0]
     # the stay rule 5: 0.5 - 1/128 - 1/64 - 1/32 - 1/16 - 1/8 = 33/128; - 1/4 = 1/128; - 1/2 -> 0; - 1 -> 0
@@ -85,7 +85,7 @@ def test_an_hosv_that_finds_the_jem_empty_at_its_first_firing_gets_no_positive_r
             "learning": {"method": "a", "positive_on": "stock_empty"}}
     episode = run_once(data, team("builder", "builder", "builder", "homebody"))
     assert episode.outcome is Outcome.DEADLOCK
-    home = by_hosv(fired_rules(reinforce(build_config(data), episode)), 3)
+    home = by_hosv(fired_rules(expand_states(reinforce(build_config(data), episode))), 3)
     assert (home[0].time, home[0].location, home[0].beams_remain) == (0, 0, 0)
     assert [f.delta for f in home] == [-1.0] * len(home)
 
@@ -157,7 +157,7 @@ def test_floor_in_a_run_keeps_the_stay_rule_alive(run_once, team):
     data = {"hosv": 2, **ONE_TRIANGLE, "iteration": {"deadlock_period": 5},
             "learning": {"method": "c", "floor": 0.1}}
     episode = run_once(data, team("builder", "builder"))
-    mine = by_hosv(fired_rules(reinforce(build_config(data), episode)), 0)
+    mine = by_hosv(fired_rules(expand_states(reinforce(build_config(data), episode))), 0)
     assert [f.strength_after for f in mine] == [0.484375, 0.46875, 0.4375, 0.3125, 0.1, 0.1, 0.1]
 
 

@@ -11,7 +11,7 @@ import pytest
 from truss_des.config import build_config
 from truss_des.sim.learner import Convergence, LearningRun, reinforce
 from truss_des.sim.learning import apply_updates, completion_deltas, deadlock_deltas, rewarded_prefix
-from truss_des.sim.records import Outcome, fired_rules
+from truss_des.sim.records import Outcome, expand_states, fired_rules
 
 
 def close(actual: list[float], expected: list[float]) -> bool:
@@ -143,7 +143,7 @@ def test_deadlock_reinforces_each_hosvs_own_sequence_with_method_c(run_once, tea
                            "learning": {"method": "c"}})
     episode = run_once(config.to_dict(), team("builder", "builder"))
     assert episode.outcome is Outcome.DEADLOCK
-    fired = fired_rules(reinforce(config, episode))
+    fired = fired_rules(expand_states(reinforce(config, episode)))
     for hosv in (0, 1):
         mine = [f for f in fired if f.hosv == hosv]
         # each fired 7 rules (steps 0..6): bring, continue, then 5 stays holding the beam
@@ -163,7 +163,7 @@ def test_completion_reinforces_every_fired_rule_with_plus_R(run_once, team):
     config = build_config({"hosv": 3, "truss": {"triangles": 1}, "learning": {"R": 0.25}})
     episode = run_once(config.to_dict(), team("builder", "builder", "connector"))
     assert episode.outcome is Outcome.COMPLETE
-    fired = fired_rules(reinforce(config, episode))
+    fired = fired_rules(expand_states(reinforce(config, episode)))
     assert fired and all(f.delta == 0.25 for f in fired)
     assert all(f.strength_after == min(1.0, f.strength_before + 0.25) for f in fired)
 
@@ -176,7 +176,7 @@ def test_deadlock_scope_waiting_reinforces_only_the_waiting_hosvs(run_once, team
     episode = run_once(data, team("idle_connector", "idle_builder", "idle_builder", "connector"))
     waiting = {w.hosv for w in episode.deadlock.waits if w.waiting_for is not None}
     assert waiting == {3}
-    fired = fired_rules(reinforce(config, episode))
+    fired = fired_rules(expand_states(reinforce(config, episode)))
     assert all(f.delta == 0.0 for f in fired if f.hosv != 3)
     assert [f.delta for f in fired if f.hosv == 3] == [-1.0] * sum(1 for f in fired if f.hosv == 3)
 
@@ -188,7 +188,7 @@ def test_step_cap_reinforcement_follows_its_setting(run_once, team, policy, delt
             "learning": {"method": "a", "step_cap_reinforcement": policy}}
     episode = run_once(data, team("homebody"))
     assert episode.outcome is Outcome.STEP_CAP and episode.steps == 4
-    assert [f.delta for f in fired_rules(reinforce(build_config(data), episode))] == deltas
+    assert [f.delta for f in fired_rules(expand_states(reinforce(build_config(data), episode)))] == deltas
 
 
 # --- convergence ------------------------------------------------------------------------------------
@@ -242,7 +242,7 @@ def test_sequence_choices_reinforces_only_firings_with_a_choice(run_once, rule_s
             "learning": {"method": "c", "sequence": "choices"}}
     episode = run_once(data, {0: chooser, 1: chooser})
     assert episode.deadlock.kind.value == "a"
-    fired = fired_rules(reinforce(build_config(data), episode))
+    fired = fired_rules(expand_states(reinforce(build_config(data), episode)))
     for hosv in (0, 1):
         # the one choice (step 0) is the whole sequence: n = 1, Eq. 4 gives -R G^0 = -1
         assert [f.delta for f in fired if f.hosv == hosv] == [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

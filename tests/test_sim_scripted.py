@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import pytest
 
-from truss_des.sim.records import Outcome, fired_rules
+from truss_des.sim.records import Outcome, expand_states, fired_rules
 
 HAND_COMPUTED_STEPS = [
     # triangles, firing, steps
@@ -99,7 +99,7 @@ def test_fired_rules_record_the_local_state_they_matched(run_once, team):
 
     data = coop(1, "every_step")
     episode = run_once(data, team("builder", "builder", "connector"))
-    trace = [f for f in fired_rules(reinforce(build_config(data), episode)) if f.hosv == 0]
+    trace = [f for f in fired_rules(expand_states(reinforce(build_config(data), episode))) if f.hosv == 0]
     states = [f.state.as_tuple() for f in trace[:6]]
     # (previous action, location, beams remain, connected):
     # JEM with beams; in space after "bring"; at beam 0, already connected by this instant's arrival

@@ -123,7 +123,7 @@ def test_a_lower_level_builds_no_rows_it_does_not_write():
         writer.add(1, deadlocked)
         ((row, columns, heads, waits),) = writer.entries()
         assert row[-1] == deadlocked.deadlock.subkind.value  # deadlock_subkind, at every level
-        assert (columns is deadlocked.fired_columns) if level == "full" else (columns is NO_FIRED)
+        assert (columns is deadlocked.trace) if level == "full" else (columns is NO_FIRED)
         assert bool(heads) == bool(waits) == (level != "outcomes")
     with pytest.raises(ConfigError, match="allowed: full, iterations, outcomes"):
         TraceWriter(trace="none")

@@ -44,6 +44,8 @@ from itertools import chain, repeat
 
 import numpy as np
 
+from truss_des.sim.records import FIRED_FIELDS, STATES, TRACE_FIELDS, expand_states
+
 # -- the layout of a code, low bit first ------------------------------------------------------------
 KIND_SHIFT, KIND_BITS = 0, 2
 DELTA_SHIFT, DELTA_BITS = 2, 7
@@ -224,8 +226,11 @@ def _packer(length: int):
 
 def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: RunValues,
            per_row: int = FIRINGS_PER_ROW) -> Encoded:
-    """The fired rules of some iterations of one run (``(number, fired_columns)`` each, the trace's
-    columns in :data:`truss_des.sim.records.FIRED_COLUMNS` order) as compact, wide and dictionary rows,
+    """The fired rules of some iterations of one run (``(number, columns)`` each) as compact, wide and
+    dictionary rows; the columns are the simulation's (:attr:`IterationRecord.trace`, in
+    :data:`~truss_des.sim.records.TRACE_FIELDS` order: the state as one index, the writer's case) or
+    :class:`FiredRule`'s (the state's four fields, migration 0007 converting stored rows), the same form
+    in every iteration of a call; both give the same rows,
     up to ``per_row`` firings a compact row (revision 0007's migration asks for its two).
 
     New dictionary values are added to ``values`` and returned in ``strengths``/``deltas`` (their rows).
@@ -282,14 +287,20 @@ def _encode_chunk(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], valu
     """:func:`encode` of some whole iterations: their compact rows and the wide rows of what no code holds."""
     sizes = [len(columns[0]) for _, columns in blocks]
     n = sum(sizes)
-    field_of = [[columns[k] for _, columns in blocks] for k in range(14)]
+    width = len(blocks[0][1])
+    field_of = [[columns[k] for _, columns in blocks] for k in range(width)]
     hosv, order, time = (_ints(field_of[k], n) for k in range(3))
     # the small fields stay one byte each where they fit one (uint8 from bytes; else int64, and then the
-    # range test below rejects them)
-    previous, location, beams, connected, action, performed, position = (
-        _small_ints(field_of[k], n) for k in (3, 4, 5, 6, 8, 9, 10))
-    rule = _rules(field_of[7], n)
-    before, delta, after = (_floats(field_of[k], n) for k in (11, 12, 13))
+    # range test below rejects them); the state's four fields are made one byte, as in the code
+    if width == len(TRACE_FIELDS):  # the simulation's trace (IterationRecord.trace): the state as one index
+        state_byte, state_outside = _state_byte_of_index(_small_ints(field_of[3], n))
+        rest = field_of[4:]
+    else:  # FiredRule's columns (migration 0007 converting stored rows): the four fields as they are
+        state_byte, state_outside = _state_byte_of_fields(*(_small_ints(field_of[k], n) for k in range(3, 7)))
+        rest = field_of[7:]
+    action, performed, position = (_small_ints(rest[k], n) for k in (1, 2, 3))
+    rule = _rules(rest[0], n)
+    before, delta, after = (_floats(rest[k], n) for k in (4, 5, 6))
     iteration = np.repeat(np.fromiter((number for number, _ in blocks), dtype=np.int64, count=len(blocks)), sizes)
 
     before_id = values.strengths.ids_of(before)
@@ -305,12 +316,10 @@ def _encode_chunk(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], valu
 
     # every field in [0, 2**bits): shifted right by its bits it is 0 (a negative one stays negative), so one
     # OR of the shifted fields tests them all at once
-    small_outside = (((previous | location | action) >> 2) | ((beams | connected | performed) >> 1)
-                     | (position >> POSITION_BITS))
+    small_outside = (action >> 2) | (performed >> 1) | (position >> POSITION_BITS)
     outside = (rule >> RULE_BITS) | (hosv >> HOSV_BITS) | (order >> ORDER_BITS) | (delta_id >> DELTA_BITS)
-    fits = (small_outside == 0) & (outside == 0) & (kind >= 0) & (np.abs(gap) < GAP_LIMIT)
-    state_action = (action | (connected << (CONNECTED_SHIFT - ACTION_SHIFT)) | (beams << (BEAMS_SHIFT - ACTION_SHIFT))
-                    | (location << (LOCATION_SHIFT - ACTION_SHIFT)) | (previous << (PREVIOUS_SHIFT - ACTION_SHIFT)))
+    fits = (small_outside == 0) & ~state_outside & (outside == 0) & (kind >= 0) & (np.abs(gap) < GAP_LIMIT)
+    state_action = action | state_byte
     where = position | (performed << (PERFORMED_SHIFT - POSITION_SHIFT))
     code = ((gap << GAP_SHIFT) | (state_action.astype(np.int64) << ACTION_SHIFT)
             | (where.astype(np.int64) << POSITION_SHIFT) | (rule << RULE_SHIFT) | (delta_id << DELTA_SHIFT)
@@ -319,9 +328,30 @@ def _encode_chunk(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], valu
     compact = rows_of_firings(run_id, iteration, hosv, order, code, before_id, fits, per_row)
     wide: list[tuple] = []
     if not fits.all():
-        rows = [(run_id, number, *row) for number, columns in blocks for row in zip(*columns)]
+        as_fired = (lambda columns: columns) if width == len(FIRED_FIELDS) else expand_states
+        rows = [(run_id, number, *row) for number, columns in blocks for row in zip(*as_fired(columns))]
         wide = [rows[k] for k in np.flatnonzero(~fits).tolist()]
     return compact, wide
+
+
+def _state_byte_of_fields(previous: np.ndarray, location: np.ndarray, beams: np.ndarray,
+                          connected: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The four state fields as their bits of a code's state/action byte (the action's bits left 0), and
+    where any of them is outside its bits."""
+    outside = ((previous | location) >> 2) | ((beams | connected) >> 1)
+    byte = ((connected << (CONNECTED_SHIFT - ACTION_SHIFT)) | (beams << (BEAMS_SHIFT - ACTION_SHIFT))
+            | (location << (LOCATION_SHIFT - ACTION_SHIFT)) | (previous << (PREVIOUS_SHIFT - ACTION_SHIFT)))
+    return byte, outside != 0
+
+
+def _state_byte_of_index(state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_state_byte_of_fields` of states given by their index in :data:`STATES`: one look-up."""
+    known = (state >= 0) & (state < len(STATES))
+    index = np.where(known, state, 0)
+    return _STATE_BYTES[index], ~known | _STATE_OUTSIDE[index]
+
+
+_STATE_BYTES, _STATE_OUTSIDE = _state_byte_of_fields(*np.array(STATES, dtype=np.uint8).T)
 
 
 def rows_of_firings(run_id: int, iteration: np.ndarray, hosv: np.ndarray, order: np.ndarray, code: np.ndarray,

@@ -157,7 +157,7 @@ class TraceWriter:
         # four-element entry it always had
         faults = (fault_rows(run_id, record),) if record.faults else ()
         if self._fired:
-            self._pending.append((iteration_row(run_id, record), record.fired_columns, heads, waits, *faults))
+            self._pending.append((iteration_row(run_id, record), record.trace, heads, waits, *faults))
             self._pending_rows += record.fired_count
         else:
             self._pending.append((iteration_row(run_id, record), NO_FIRED, heads, waits, *faults))
@@ -227,7 +227,7 @@ def write_entries(connection: Connection,
 
 
 def _fired_by_run(entries: list[tuple]) -> dict[int, list[tuple[int, tuple[tuple, ...]]]]:
-    """(iteration number, fired columns) of every entry that holds fired rules, by run."""
+    """(iteration number, trace columns) of every entry that holds fired rules, by run."""
     runs: dict[int, list[tuple[int, tuple[tuple, ...]]]] = {}
     for entry in entries:  # (iteration row, fired columns, deadlock heads, waits[, faults])
         row, columns = entry[0], entry[1]

@@ -13,7 +13,6 @@ and nothing reads global random state.
 
 from __future__ import annotations
 
-import itertools
 import time
 from collections import Counter, deque
 from collections.abc import Iterator, Sequence
@@ -36,15 +35,13 @@ from truss_des.sim.learning import (
     stock_empty_deltas,
 )
 from truss_des.sim.qlearning import epsilon_at, replay
-from truss_des.sim.records import FIRED_FIELDS, IterationRecord, Outcome, RuleRecord, RunSummary
-from truss_des.sim.rules import FIELD_RANGES, RuleSet, load_rule_set
+from truss_des.sim.records import STATES, TRACE_FIELDS, IterationRecord, Outcome, RuleRecord, RunSummary
+from truss_des.sim.rules import RuleSet, load_rule_set
 from truss_des.sim.truss import Truss
 from truss_des.sim.world import World
 
-# each state index as its (previous action, location, remain, connected) fields, in state_index order
-_STATES = list(itertools.product(*(range(size) for size in FIELD_RANGES)))
 # the sensed states "at the JEM, no beams remain" (learning.positive_on = "stock_empty")
-_EMPTY_AT_JEM = frozenset(k for k, (_, loc, rem, _) in enumerate(_STATES) if loc == 0 and rem == 0)
+_EMPTY_AT_JEM = frozenset(k for k, (_, loc, rem, _) in enumerate(STATES) if loc == 0 and rem == 0)
 
 
 def make_agents(config: Config, rule_sets: dict[int, RuleSet] | None = None) -> list[Agent]:
@@ -239,11 +236,11 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
     """Apply each HOSV's reinforcement to its own fired sequence; return the annotated trace as columns.
 
     There is one firing per HOSV and step (millions in a sweep), so the trace is kept column by
-    column, in :class:`FiredRule` field order (see :attr:`IterationRecord.fired_columns`): the fired
-    entries are transposed, the strengths updated by :func:`apply_updates`, and each HOSV's columns
+    column, in :data:`~truss_des.sim.records.TRACE_FIELDS` order (see :attr:`IterationRecord.trace`): the
+    fired entries are transposed, the strengths updated by :func:`apply_updates`, and each HOSV's columns
     appended, all without a Python call per firing.
     """
-    columns: tuple[list, ...] = tuple([] for _ in FIRED_FIELDS)
+    columns: tuple[list, ...] = tuple([] for _ in TRACE_FIELDS)
     clip, floor = config.learning.clip, config.learning.strength_floor
     q_learning = config.learning.learner == "q-learning"
     for hosv in episode.hosvs:
@@ -263,9 +260,8 @@ def reinforce(config: Config, episode: Episode) -> tuple[tuple, ...]:
             hosv_before, hosv_after = zip(*apply_updates(hosv.agent.strengths, hosv_rules, hosv_deltas, clip, floor))
             if None in hosv_rules:  # a firing without a rule received nothing
                 hosv_deltas = [0.0 if rule is None else delta for rule, delta in zip(hosv_rules, hosv_deltas)]
-        state_fields = zip(*map(_STATES.__getitem__, states))  # previous action, location, remain, connected
-        parts = ([hosv.id] * n, range(1, n + 1), hosv_times, *state_fields, hosv_rules, hosv_actions,
-                 hosv_performed, hosv_positions, hosv_before, hosv_deltas, hosv_after)  # FiredRule's order
+        parts = ([hosv.id] * n, range(1, n + 1), hosv_times, states, hosv_rules, hosv_actions,
+                 hosv_performed, hosv_positions, hosv_before, hosv_deltas, hosv_after)  # TRACE_FIELDS' order
         for column, part in zip(columns, parts, strict=True):
             column += part
     return tuple(map(tuple, columns))
@@ -363,7 +359,7 @@ class LearningRun:
         # strengths change only in reinforce(): snapshot them only when the iteration may be a frozen one
         candidate = self.frozen_at is None and settled and self._may_freeze(episode.outcome, draws)
         strengths = [agent.strengths[:] for agent in agents] if candidate else None
-        fired_columns = reinforce(self.config, episode)
+        trace = reinforce(self.config, episode)
         if candidate and all(agent.strengths == before for agent, before in zip(agents, strengths)):
             self.frozen_at = self.iterations
         if episode.outcome is Outcome.COMPLETE:
@@ -382,7 +378,7 @@ class LearningRun:
             if reason is not None:
                 self.impossible_at, self.impossible_reason = self.iterations, reason
         return IterationRecord(
-            number=self.iterations, outcome=episode.outcome, steps=episode.steps, fired_columns=fired_columns,
+            number=self.iterations, outcome=episode.outcome, steps=episode.steps, trace=trace,
             deadlock=episode.deadlock, beams_placed=episode.beams_placed,
             vertices_connected=episode.vertices_connected, simpy_events=episode.events, faults=fault_records,
         )

@@ -12,11 +12,14 @@ plain ints. :class:`Outcome`, :class:`DeadlockKind` and :class:`DeadlockSubkind`
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field, fields
 from functools import partial
 from typing import Any, NamedTuple
 
 from truss_des.vocabulary import (
+    CONDITION_FIELDS,
+    CONDITION_RANGES,
     DEADLOCK_KIND_COLUMNS,
     DEADLOCK_KINDS,
     SUBKIND_KIND,
@@ -27,6 +30,7 @@ from truss_des.vocabulary import (
 )
 
 __all__ = ["DeadlockKind", "DeadlockRecord", "DeadlockSubkind", "SUBKIND_KIND", "SUBKIND_TEXT", "FIRED_COLUMNS", "FIRED_FIELDS", "FiredRule", "HosvWait",
+           "STATES", "TRACE_FIELDS", "expand_states",
            "IterationRecord", "LocalState", "Outcome", "RuleRecord", "RunSummary", "SUMMARY_COLUMNS",
            "fired_rules", "summary_columns"]
 
@@ -55,7 +59,7 @@ class FiredRule(NamedTuple):
     ``strength_after``. ``rule_id`` is ``None`` when no rule matched (the HOSV then stays).
 
     A named tuple, flat and in the column order of the ``fired_rules`` table. The simulation hands
-    its trace over as columns (:attr:`IterationRecord.fired_columns`), because there are millions
+    its trace over as columns (:attr:`IterationRecord.trace`), because there are millions
     of firings; these records are built from the columns when they are asked for.
     """
 
@@ -90,6 +94,24 @@ _new_fired_rule = partial(tuple.__new__, FiredRule)  # FiredRule(*fields) withou
 def fired_rules(columns: tuple[tuple, ...]) -> tuple[FiredRule, ...]:
     """A trace given as columns (one tuple per :class:`FiredRule` field) as records, row by row."""
     return tuple(map(_new_fired_rule, zip(*columns)))
+
+
+# every local state, as (previous action, location, beams remain, connected), in the order of its index:
+# the simulation matches and records a state by this index (truss_des.sim.rules numbers them the same way)
+STATES: tuple[tuple[int, ...], ...] = tuple(itertools.product(*(range(size) for size in CONDITION_RANGES)))
+_STATE_AT = FIRED_FIELDS.index(CONDITION_FIELDS[0])
+assert FIRED_FIELDS[_STATE_AT:_STATE_AT + len(CONDITION_FIELDS)] == CONDITION_FIELDS
+# the trace as the simulation hands it over (IterationRecord.trace): FiredRule's fields, with the four state
+# fields as one ``state``, the index of the local state in STATES
+TRACE_FIELDS = (*FIRED_FIELDS[:_STATE_AT], "state", *FIRED_FIELDS[_STATE_AT + len(CONDITION_FIELDS):])
+
+
+def expand_states(trace: tuple[tuple, ...]) -> tuple[tuple, ...]:
+    """A trace in :data:`TRACE_FIELDS` columns as :class:`FiredRule` columns (the state split in four)."""
+    if not trace or not trace[0]:
+        return tuple(() for _ in FIRED_FIELDS)
+    states = tuple(zip(*map(STATES.__getitem__, trace[_STATE_AT])))
+    return (*trace[:_STATE_AT], *states, *trace[_STATE_AT + 1:])
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,12 +160,21 @@ class IterationRecord:
     number: int  # 1-based
     outcome: Outcome
     steps: int  # simulated time at the end of the iteration
-    fired_columns: tuple[tuple, ...]  # the fired rules as columns: one tuple per FiredRule field, in its order
+    # the fired rules as columns, one tuple per TRACE_FIELDS field: the state as one index, which the trace
+    # writer packs into its code as it is (splitting it in four and packing the four again was ~15 ms of a
+    # default run's storing); ``fired_columns`` and ``fired`` give FiredRule's fields
+    trace: tuple[tuple, ...]
     deadlock: DeadlockRecord | None = None
     beams_placed: int = 0
     vertices_connected: int = 0
     simpy_events: int = 0
     faults: tuple = ()  # truss_des.sim.faults.FaultRecord: what struck, went on or recovered in this iteration
+
+    @property
+    def fired_columns(self) -> tuple[tuple, ...]:
+        """The fired rules as columns, one tuple per :class:`FiredRule` field, in its order (built from
+        :attr:`trace` on each access)."""
+        return expand_states(self.trace)
 
     @property
     def fired(self) -> tuple[FiredRule, ...]:
@@ -152,7 +183,7 @@ class IterationRecord:
 
     @property
     def fired_count(self) -> int:
-        return len(self.fired_columns[0])
+        return len(self.trace[0]) if self.trace else 0
 
 
 @dataclass(frozen=True, slots=True)
