@@ -104,7 +104,7 @@ def raw_rate(records, directory: Path, tag: str) -> float:
 def compact_rows(run_id: int, records) -> compact.Encoded:
     """The run's fired rules as the writer would store them (built once, outside any timing), each row a
     plain tuple (the encoder's rows are an array it cuts statements from: not what raw executemany is given)."""
-    encoded = compact.encode(run_id, [(r.number, r.fired_columns) for r in records], compact.RunValues())
+    encoded = compact.encode(run_id, [(r.number, r.trace) for r in records], compact.RunValues())
     return compact.Encoded(list(encoded.compact), encoded.wide, encoded.strengths, encoded.deltas)
 
 

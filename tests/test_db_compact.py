@@ -27,7 +27,7 @@ from truss_des.db.writer import FIRED_COLUMNS, fired_rows
 from truss_des.runner import execute
 from truss_des.sim import rules
 from truss_des.sim.learner import learn
-from truss_des.sim.records import FIRED_FIELDS, STATES, TRACE_FIELDS
+from truss_des.sim.records import FIRED_FIELDS, STATES, TRACE_FIELDS, expand_states
 
 STORED_0006 = Path(__file__).parent / "data" / "schema_0006.db"  # made by tests/data/make_schema_0006.py
 KEY = "run_id, iteration, hosv, order_i"
@@ -392,3 +392,17 @@ def test_revision_0011_regroups_four_firings_a_row_and_back_to_the_same_rows(tmp
         assert [row[1] for row in connection.execute("PRAGMA table_info(fired_compact)")] == columns.split(", ")
         assert connection.execute(two_a_row).fetchall() == at_0010
     assert view_rows(url) == trace
+
+
+def test_the_encoder_refuses_columns_of_neither_form_and_a_state_index_names_no_other_state():
+    """A call mixing the trace's form with FiredRule's (or of another width) is refused, not misread; a
+    state index outside STATES is refused when it is split (a negative one would name the last state)."""
+    records, _ = learn(build_config(CONFIGS[0]))
+    mixed = [(records[0].number, records[0].trace), (records[1].number, records[1].fired_columns)]
+    for blocks in (mixed, [(1, records[0].trace[:10])]):
+        with pytest.raises(ValueError, match="fired-rule columns: 11 .* or 14"):
+            compact.encode(1, blocks, compact.RunValues())
+    trace = records[0].trace
+    for bad in (-1, len(STATES)):
+        with pytest.raises(ValueError, match="state index must be in 0..63"):
+            expand_states((*trace[:3], (bad, *trace[3][1:]), *trace[4:]))

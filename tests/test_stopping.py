@@ -188,3 +188,20 @@ def test_a_worker_whose_parent_is_killed_leaves_at_once_even_with_sigterm_blocke
     if alive(worker):
         os.kill(worker, signal.SIGKILL)
         pytest.fail("the worker outlived its parent")
+
+
+def test_a_signal_whose_handler_raises_as_the_mask_is_blocked_leaves_the_mask_as_it_was():
+    """A pending signal's handler runs as pthread_sigmask changes the mask (CPython checks for signals on
+    its return): its KeyboardInterrupt, raised on entering ``with StopSignalMask():``, must not leave SIGINT
+    and SIGTERM blocked for good."""
+
+    class InterruptedAsItBlocks(StopSignalMask):
+        def block(self) -> None:
+            super().block()
+            raise KeyboardInterrupt  # what the Stopper's handler of a pending SIGINT raises there
+
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, ())
+    with pytest.raises(KeyboardInterrupt):
+        with InterruptedAsItBlocks():
+            pytest.fail("the interrupt should have been raised on entering")
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, ()) == before

@@ -264,7 +264,11 @@ class StopSignalMask:
         signal.pthread_sigmask(signal.SIG_SETMASK, self._mask)  # one that came meanwhile lands here
 
     def __enter__(self) -> StopSignalMask:
-        self.block()
+        try:
+            self.block()
+        except BaseException:  # a signal that was pending ran its handler as the mask changed: unblock again
+            self.restore()
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -7,8 +7,8 @@ database. Most of a row is predictable, so it is stored as codes instead (schema
   firing ``order_i`` and, as far as it has them, its next firings ``order_i + 1`` to ``+ 3``
   (:func:`rows_of_firings`) — a row's fixed costs (its key, its record header, its cell in the b-tree
   page, and above all SQLite's two seeks of the key on every insert) are paid once for four firings.
-* **One integer per firing** (:func:`firing_code`): the local state's four fields (the state index of
-  :func:`truss_des.sim.rules.state_index`), the action, ``performed``, the position, ``rule_id + 1`` (0
+* **One integer per firing** (:func:`_encode_chunk`, laid out by the ``*_SHIFT`` constants below): the
+  local state's four fields (the state index of :func:`truss_des.sim.rules.state_index`), the action, ``performed``, the position, ``rule_id + 1`` (0
   for none), the id of ``delta`` in the run's dictionary, how ``strength_after`` follows from the
   others (:data:`AFTER_KINDS`) and, in the top bits, ``sim_time - (order_i - 1)`` (0 whenever rules
   fire every step). The first firing's code also carries ``hosv`` and ``order_i`` in its low 16 bits,
@@ -243,6 +243,10 @@ def encode(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], values: Run
     blocks = [(number, columns) for number, columns in blocks if columns and columns[0]]
     if not blocks:
         return Encoded([], [], [], [])
+    widths = {len(columns) for _, columns in blocks}
+    if len(widths) > 1 or not widths <= {len(TRACE_FIELDS), len(FIRED_FIELDS)}:
+        raise ValueError(f"fired-rule columns: {len(TRACE_FIELDS)} (IterationRecord.trace) or {len(FIRED_FIELDS)} "
+                         f"(FiredRule's fields) in every iteration; got {sorted(widths)}")
     tables, held, wide = [], [], []
     for chunk in _chunks(blocks, CHUNK_FIRINGS):
         rows, chunk_wide = _encode_chunk(run_id, chunk, values, per_row)
@@ -328,7 +332,7 @@ def _encode_chunk(run_id: int, blocks: list[tuple[int, tuple[tuple, ...]]], valu
     compact = rows_of_firings(run_id, iteration, hosv, order, code, before_id, fits, per_row)
     wide: list[tuple] = []
     if not fits.all():
-        as_fired = (lambda columns: columns) if width == len(FIRED_FIELDS) else expand_states
+        as_fired = expand_states if width == len(TRACE_FIELDS) else (lambda columns: columns)
         rows = [(run_id, number, *row) for number, columns in blocks for row in zip(*as_fired(columns))]
         wide = [rows[k] for k in np.flatnonzero(~fits).tolist()]
     return compact, wide

@@ -57,7 +57,7 @@ from truss_des.sim import records
 from truss_des.sim.records import IterationRecord
 from truss_des.trace import DEFAULT_TRACE, check_trace, keeps_deadlocks, keeps_fired_rules
 
-FIRED_COLUMNS = ("run_id", "iteration", *records.FIRED_COLUMNS)  # the key, then the trace's columns in FiredRule order
+FIRED_COLUMNS = ("run_id", "iteration", *records.FIRED_COLUMNS)  # the key, then FiredRule's columns
 assert FIRED_COLUMNS == compact.WIDE_COLUMNS  # the view's columns, and fired_rules_wide's
 ITERATION_COLUMNS = ("run_id", "number", "outcome", "steps", "fired_count", "deadlock_kind", "beams_placed",
                      "vertices_connected", "simpy_events", "deadlock_subkind")
@@ -229,7 +229,7 @@ def write_entries(connection: Connection,
 def _fired_by_run(entries: list[tuple]) -> dict[int, list[tuple[int, tuple[tuple, ...]]]]:
     """(iteration number, trace columns) of every entry that holds fired rules, by run."""
     runs: dict[int, list[tuple[int, tuple[tuple, ...]]]] = {}
-    for entry in entries:  # (iteration row, fired columns, deadlock heads, waits[, faults])
+    for entry in entries:  # (iteration row, trace columns, deadlock heads, waits[, faults])
         row, columns = entry[0], entry[1]
         if columns and columns[0]:  # an entry of a level without fired rules holds NO_FIRED
             runs.setdefault(row[0], []).append((row[1], columns))

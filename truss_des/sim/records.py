@@ -110,7 +110,10 @@ def expand_states(trace: tuple[tuple, ...]) -> tuple[tuple, ...]:
     """A trace in :data:`TRACE_FIELDS` columns as :class:`FiredRule` columns (the state split in four)."""
     if not trace or not trace[0]:
         return tuple(() for _ in FIRED_FIELDS)
-    states = tuple(zip(*map(STATES.__getitem__, trace[_STATE_AT])))
+    index = trace[_STATE_AT]
+    if min(index) < 0 or max(index) >= len(STATES):  # a negative one would silently name another state
+        raise ValueError(f"a trace's state index must be in 0..{len(STATES) - 1} (got {min(index)}..{max(index)})")
+    states = tuple(zip(*map(STATES.__getitem__, index)))
     return (*trace[:_STATE_AT], *states, *trace[_STATE_AT + 1:])
 
 

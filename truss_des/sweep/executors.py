@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import resource_tracker
 from typing import Any
 
 from truss_des.config import ConfigError
@@ -127,6 +128,9 @@ class ProcessExecutor:
         comes meanwhile goes to another of its threads (the main thread's handler runs it) or waits
         for the unblock."""
         assert self._pool is not None, "use the executor as a context manager"
+        # multiprocessing (re)starts its resource tracker on a worker's launch if it is not running, and
+        # unblocks the stop signals after: start it first, so that the rest of the submit stays blocked
+        resource_tracker.ensure_running()
         with StopSignalMask():
             return self._pool.submit(fn, *args)
 
