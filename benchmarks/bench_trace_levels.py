@@ -44,9 +44,27 @@ from truss_des.trace import TRACE_LEVELS
 TARGETS = {"full": (1.25, 800e6), "iterations": (1.10, 30e6)}
 
 
-def cpu_seconds() -> float:
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+class Clocks:
+    """CPU seconds of this process (the sweep process) and of its finished children (the pool's workers,
+    counted once the pool has joined them), and the machine's steal time: the seconds the host gave
+    this machine's cores to somebody else (the 8th field of /proc/stat's cpu line; 0 where absent)."""
+
+    def __init__(self) -> None:
+        own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        self.own = own.ru_utime + own.ru_stime
+        self.workers = children.ru_utime + children.ru_stime
+        self.steal = steal_seconds()
+
+    def since(self, start: Clocks) -> tuple[float, float, float]:
+        return self.own - start.own, self.workers - start.workers, self.steal - start.steal
+
+
+def steal_seconds() -> float:
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+    except (OSError, ValueError):
+        return 0.0
 
 
 def load() -> str:
@@ -58,25 +76,33 @@ def simulate_only(config) -> int:
     return execute(config).fired_rules
 
 
-def floor(spec, workers: int) -> tuple[float, float, int]:
-    """Wall time, CPU time and fired rules of the sweep's runs simulated in the same pool, storing nothing."""
+def floor(spec, workers: int) -> tuple[float, tuple[float, float, float], int]:
+    """Wall time, CPU times (Clocks.since) and fired rules of the sweep's runs simulated in the same pool,
+    storing nothing."""
     from truss_des.sweep.grid import expand
 
     runs = longest_first(expand(spec))
-    cpu, started = cpu_seconds(), time.perf_counter()
+    clocks, started = Clocks(), time.perf_counter()
     with make_executor("process", workers) as pool:
         fired = sum(result for _, result in pool.map(simulate_only, [run.config for run in runs]))
-    return time.perf_counter() - started, cpu_seconds() - cpu, fired
+    return time.perf_counter() - started, Clocks().since(clocks), fired
 
 
-def stored(spec, workers: int, db: Path) -> tuple[float, float, int]:
-    cpu, started = cpu_seconds(), time.perf_counter()
+def stored(spec, workers: int, db: Path) -> tuple[float, tuple[float, float, float], int]:
+    clocks, started = Clocks(), time.perf_counter()
     report = run_sweep(spec, str(db), workers=workers)
     wall = time.perf_counter() - started
+    cpu = Clocks().since(clocks)
     assert not report.failed, [o.error for o in report.failed]
     with sqlite3.connect(db) as connection:
         fired = connection.execute("SELECT COALESCE(SUM(fired_count), 0) FROM iterations").fetchone()[0]
-    return wall, cpu_seconds() - cpu, fired
+    return wall, cpu, fired
+
+
+def clocks_shown(wall: float, cpu: tuple[float, float, float]) -> str:
+    own, workers, steal = cpu
+    return (f"({(own + workers) / wall:.2f} cores used: workers {workers:6.1f} s CPU, sweep process {own:5.1f} s; "
+            f"stolen {steal:5.1f} s)")
 
 
 def main() -> None:
@@ -97,11 +123,12 @@ def main() -> None:
         order = ["floor", *levels]
         schedule = [what for k in range(args.rounds) for what in (order if k % 2 == 0 else order[::-1])]
         walls: dict[str, list[float]] = {what: [] for what in order}
+        cpus: dict[str, list[float]] = {what: [] for what in order}  # sweep process + workers
         sizes: dict[str, tuple[int, int]] = {}
         for k, what in enumerate(schedule):
             if what == "floor":
                 wall, cpu, fired = floor(build_spec(load_preset(args.preset)), args.workers)
-                print(f"{'nothing stored':15s}: {wall:7.1f} s wall  ({cpu / wall:.2f} cores used)  "
+                print(f"{'nothing stored':15s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}  "
                       f"{fired:,} fired rules  [load {load()}]", flush=True)
             else:
                 db = folder / f"{what}-{k}.db"
@@ -109,9 +136,10 @@ def main() -> None:
                 sizes[what] = (db.stat().st_size, rows)
                 keep = folder / f"{what}.db"
                 db.replace(keep)
-                print(f"{'--trace ' + what:15s}: {wall:7.1f} s wall  ({cpu / wall:.2f} cores used)  "
+                print(f"{'--trace ' + what:15s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}  "
                       f"{sizes[what][0] / 1e6:8.1f} MB  [load {load()}]", flush=True)
             walls[what].append(wall)
+            cpus[what].append(sum(cpu[:2]))
         base = sum(walls["floor"])
         print(f"\nover {args.rounds} round(s): nothing stored {base / args.rounds:.1f} s a sweep on average")
         for level in levels:
@@ -119,7 +147,8 @@ def main() -> None:
             ratio = sum(walls[level]) / base
             each = ", ".join(f"{w / f:.2f}x" for w, f in zip(walls[level], walls["floor"]))
             line = (f"{'--trace ' + level:15s}: {sum(walls[level]) / args.rounds:7.1f} s a sweep  {ratio:5.2f}x the floor "
-                    f"(round by round: {each})  {size / 1e6:8.1f} MB")
+                    f"(round by round: {each}; by CPU time {sum(cpus[level]) / sum(cpus['floor']):.2f}x)  "
+                    f"{size / 1e6:8.1f} MB")
             if level == "full":
                 line += f"  {size / max(rows, 1):5.1f} bytes per fired rule ({rows:,} rows)"
             target = TARGETS.get(level)
