@@ -5,6 +5,7 @@ nothing, and the size of what each level stores.
     python benchmarks/bench_trace_levels.py --preset smoke     # a quick look
     python benchmarks/bench_trace_levels.py --levels full      # only some levels
     python benchmarks/bench_trace_levels.py --rounds 1         # each sweep once (half the time, more noise)
+    python benchmarks/bench_trace_levels.py --side-by-side --levels iterations   # floor and level at once
 
 The floor is the same runs in the same pool of worker processes, longest first as the sweep orders them,
 each simulated by ``truss_des.runner.execute`` with no store at all: the simulation alone. Each level is
@@ -17,8 +18,20 @@ therefore run in rounds, mirrored: the floor, then each level, then (second roun
 reverse, then the floor again (ABBA), so a steady drift of the machine's speed cancels out (for an even
 number of rounds; an odd one ends unmirrored);
 a level's ratio is its total wall time over the floor's total. Every single sweep is printed too, with
-the load average and the cores it actually got. Targets: ``full`` at most 1.25x the floor and 0.8 GB,
-``iterations`` at most 1.1x and 30 MB (the paper preset).
+the load average, the cores it actually got, its CPU time split between the workers and the sweep
+process, and the machine's steal time; the summary gives each level's ratio by CPU time as well. A
+sweep slower than its floor then shows whether its workers did more work or the machine was slower
+(the same floor's workers have taken 416 s and 472 s of CPU here, minutes apart). Targets: ``full`` at
+most 1.25x the floor and 0.8 GB, ``iterations`` at most 1.1x and 30 MB (the paper preset).
+
+Mirrored rounds still leave a few minutes' fluctuation in every ratio (one round of ``iterations`` has
+measured 1.04x and the next 1.24x here, and four rounds 0.99x, 1.09x, 1.02x, 1.10x): a level that costs
+a few per cent needs ``--rounds 4`` or more. ``--side-by-side`` measures the other way round: the floor and a
+level run *at the same time*, each sweep in a process of its own with its own ``--workers`` workers, so
+both see the same machine, minute for minute; each gets about half of it. Its figure is the ratio of the
+two sweeps' CPU time (workers and sweep process), the extra work a level does; their wall times are
+printed too, but whichever finishes first leaves the other the whole machine for its last minutes, so
+the wall ratio understates the difference.
 
 Bytes per fired rule are the database file's size over its fired-rule rows (everything in the file
 counted: runs, iterations, dictionaries, b-tree pages' free space).
@@ -105,6 +118,48 @@ def clocks_shown(wall: float, cpu: tuple[float, float, float]) -> str:
             f"stolen {steal:5.1f} s)")
 
 
+def _sweep_in_child(what: str, preset: str, workers: int, db: str, results) -> None:
+    """One sweep of a side-by-side pair, in a process of its own: its wall time and Clocks back to ``results``."""
+    if what == "floor":
+        wall, cpu, _ = floor(build_spec(load_preset(preset)), workers)
+    else:
+        wall, cpu, _ = stored(build_spec(load_preset(preset), trace=what), workers, Path(db))
+    results.put((what, wall, cpu))
+
+
+def side_by_side(args, levels: list[str], folder: Path) -> None:
+    """For each level, ``args.rounds`` times: the floor and the level's sweep at once (see the docstring)."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    print(f"preset {args.preset}, side by side: the floor and each level at once, {args.workers} workers each, "
+          f"{args.rounds} round(s); load average before: {load()}")
+    for level in levels:
+        walls: dict[str, float] = {"floor": 0.0, level: 0.0}
+        cpus: dict[str, float] = {"floor": 0.0, level: 0.0}
+        for k in range(args.rounds):
+            results = context.Queue()
+            db = str(folder / f"{level}-side-{k}.db")
+            children = [context.Process(target=_sweep_in_child, args=(what, args.preset, args.workers, db, results))
+                        for what in ("floor", level)]
+            for child in children:
+                child.start()
+            for _ in children:
+                what, wall, cpu = results.get()
+                walls[what] += wall
+                cpus[what] += sum(cpu[:2])
+                shown = "nothing stored" if what == "floor" else f"--trace {what}"
+                print(f"  round {k + 1} {shown:18s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}", flush=True)
+            for child in children:
+                child.join()
+                if child.exitcode != 0:
+                    raise SystemExit(f"a side-by-side sweep failed (exit {child.exitcode})")
+        size = Path(db).stat().st_size
+        print(f"--trace {level}: {cpus[level] / cpus['floor']:.3f}x the floor's CPU time, "
+              f"{walls[level] / walls['floor']:.3f}x its wall time (an understatement: see the docstring), "
+              f"{size / 1e6:.1f} MB; over {args.rounds} round(s) side by side")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="paper")
@@ -112,12 +167,20 @@ def main() -> None:
     parser.add_argument("--levels", default="full,iterations", help=f"comma-separated, of {', '.join(TRACE_LEVELS)}")
     parser.add_argument("--rounds", type=int, default=2,
                         help="mirrored rounds of all sweeps (floor, levels, then levels reversed, floor); default 2")
+    parser.add_argument("--side-by-side", action="store_true",
+                        help="run the floor and each level at the same time and compare their CPU time")
     parser.add_argument("--keep", type=Path, help="keep the databases in this directory")
     args = parser.parse_args()
     if args.rounds < 1:
         parser.error(f"--rounds must be at least 1, got {args.rounds}")
     levels = [level for level in args.levels.split(",") if level]
     folder = Path(tempfile.mkdtemp(prefix="bench-trace-levels-"))
+    if args.side_by_side:
+        try:
+            side_by_side(args, levels, folder)
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+        return
     try:
         print(f"preset {args.preset}, {args.workers} workers, {args.rounds} round(s); load average before: {load()}")
         order = ["floor", *levels]
