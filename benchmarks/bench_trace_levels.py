@@ -41,11 +41,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import queue
 import resource
 import shutil
 import sqlite3
 import tempfile
 import time
+import traceback
 from pathlib import Path
 
 from truss_des.runner import execute
@@ -119,12 +121,28 @@ def clocks_shown(wall: float, cpu: tuple[float, float, float]) -> str:
 
 
 def _sweep_in_child(what: str, preset: str, workers: int, db: str, results) -> None:
-    """One sweep of a side-by-side pair, in a process of its own: its wall time and Clocks back to ``results``."""
-    if what == "floor":
-        wall, cpu, _ = floor(build_spec(load_preset(preset)), workers)
-    else:
-        wall, cpu, _ = stored(build_spec(load_preset(preset), trace=what), workers, Path(db))
+    """One sweep of a side-by-side pair, in a process of its own: its wall time and Clocks back to ``results``,
+    or its traceback (wall None) when it fails, so the parent never waits for a result that cannot come."""
+    try:
+        if what == "floor":
+            wall, cpu, _ = floor(build_spec(load_preset(preset)), workers)
+        else:
+            wall, cpu, _ = stored(build_spec(load_preset(preset), trace=what), workers, Path(db))
+    except BaseException:  # noqa: BLE001 - reported to the parent, which stops the other sweep
+        results.put((what, None, traceback.format_exc()))
+        raise SystemExit(1) from None  # the parent prints the traceback
     results.put((what, wall, cpu))
+
+
+def _result(results, children) -> tuple:
+    """The next child's result; a child that died without one (killed, out of memory) ends the benchmark."""
+    while True:
+        try:
+            return results.get(timeout=1.0)
+        except queue.Empty:
+            dead = [child for child in children if child.exitcode not in (None, 0)]
+            if dead:
+                return (None, None, f"a side-by-side sweep died (exit {dead[0].exitcode}) without a result")
 
 
 def side_by_side(args, levels: list[str], folder: Path) -> None:
@@ -145,19 +163,64 @@ def side_by_side(args, levels: list[str], folder: Path) -> None:
             for child in children:
                 child.start()
             for _ in children:
-                what, wall, cpu = results.get()
+                what, wall, cpu = _result(results, children)
+                if wall is None:  # cpu is the failure: stop the other sweep rather than wait minutes for it
+                    for child in children:
+                        if child.is_alive():
+                            child.terminate()
+                        child.join()
+                    raise SystemExit(f"the side-by-side sweep {what or ''} failed:\n{cpu}")
                 walls[what] += wall
                 cpus[what] += sum(cpu[:2])
                 shown = "nothing stored" if what == "floor" else f"--trace {what}"
                 print(f"  round {k + 1} {shown:18s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}", flush=True)
             for child in children:
                 child.join()
-                if child.exitcode != 0:
-                    raise SystemExit(f"a side-by-side sweep failed (exit {child.exitcode})")
         size = Path(db).stat().st_size
         print(f"--trace {level}: {cpus[level] / cpus['floor']:.3f}x the floor's CPU time, "
               f"{walls[level] / walls['floor']:.3f}x its wall time (an understatement: see the docstring), "
               f"{size / 1e6:.1f} MB; over {args.rounds} round(s) side by side")
+
+
+def mirrored_rounds(args, levels: list[str], folder: Path) -> None:
+    """The floor and every level, ``args.rounds`` mirrored rounds (see the docstring)."""
+    print(f"preset {args.preset}, {args.workers} workers, {args.rounds} round(s); load average before: {load()}")
+    order = ["floor", *levels]
+    schedule = [what for k in range(args.rounds) for what in (order if k % 2 == 0 else order[::-1])]
+    walls: dict[str, list[float]] = {what: [] for what in order}
+    cpus: dict[str, list[float]] = {what: [] for what in order}  # sweep process + workers
+    sizes: dict[str, tuple[int, int]] = {}
+    for k, what in enumerate(schedule):
+        if what == "floor":
+            wall, cpu, fired = floor(build_spec(load_preset(args.preset)), args.workers)
+            print(f"{'nothing stored':15s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}  "
+                  f"{fired:,} fired rules  [load {load()}]", flush=True)
+        else:
+            db = folder / f"{what}-{k}.db"
+            wall, cpu, rows = stored(build_spec(load_preset(args.preset), trace=what), args.workers, db)
+            sizes[what] = (db.stat().st_size, rows)
+            keep = folder / f"{what}.db"
+            db.replace(keep)
+            print(f"{'--trace ' + what:15s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}  "
+                  f"{sizes[what][0] / 1e6:8.1f} MB  [load {load()}]", flush=True)
+        walls[what].append(wall)
+        cpus[what].append(sum(cpu[:2]))
+    base = sum(walls["floor"])
+    print(f"\nover {args.rounds} round(s): nothing stored {base / args.rounds:.1f} s a sweep on average")
+    for level in levels:
+        size, rows = sizes[level]
+        ratio = sum(walls[level]) / base
+        each = ", ".join(f"{w / f:.2f}x" for w, f in zip(walls[level], walls["floor"]))
+        line = (f"{'--trace ' + level:15s}: {sum(walls[level]) / args.rounds:7.1f} s a sweep  {ratio:5.2f}x the floor "
+                f"(round by round: {each}; by CPU time {sum(cpus[level]) / sum(cpus['floor']):.2f}x)  "
+                f"{size / 1e6:8.1f} MB")
+        if level == "full":
+            line += f"  {size / max(rows, 1):5.1f} bytes per fired rule ({rows:,} rows)"
+        target = TARGETS.get(level)
+        if target is not None and args.preset == "paper":
+            ok = ratio <= target[0] and size <= target[1]
+            line += f"  [target <= {target[0]}x, <= {target[1] / 1e6:.0f} MB: {'ok' if ok else 'MISSED'}]"
+        print(line)
 
 
 def main() -> None:
@@ -166,7 +229,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--levels", default="full,iterations", help=f"comma-separated, of {', '.join(TRACE_LEVELS)}")
     parser.add_argument("--rounds", type=int, default=2,
-                        help="mirrored rounds of all sweeps (floor, levels, then levels reversed, floor); default 2")
+                        help="mirrored rounds of all sweeps (floor, levels, then levels reversed, floor); with "
+                             "--side-by-side, pairs (the floor and the level at once) per level; default 2")
     parser.add_argument("--side-by-side", action="store_true",
                         help="run the floor and each level at the same time and compare their CPU time")
     parser.add_argument("--keep", type=Path, help="keep the databases in this directory")
@@ -174,51 +238,16 @@ def main() -> None:
     if args.rounds < 1:
         parser.error(f"--rounds must be at least 1, got {args.rounds}")
     levels = [level for level in args.levels.split(",") if level]
+    unknown = [level for level in levels if level not in TRACE_LEVELS]
+    if unknown or not levels:
+        parser.error(f"--levels: unknown level(s) {', '.join(unknown) or '(none given)'}; "
+                     f"choose from {', '.join(TRACE_LEVELS)}")
     folder = Path(tempfile.mkdtemp(prefix="bench-trace-levels-"))
-    if args.side_by_side:
-        try:
-            side_by_side(args, levels, folder)
-        finally:
-            shutil.rmtree(folder, ignore_errors=True)
-        return
     try:
-        print(f"preset {args.preset}, {args.workers} workers, {args.rounds} round(s); load average before: {load()}")
-        order = ["floor", *levels]
-        schedule = [what for k in range(args.rounds) for what in (order if k % 2 == 0 else order[::-1])]
-        walls: dict[str, list[float]] = {what: [] for what in order}
-        cpus: dict[str, list[float]] = {what: [] for what in order}  # sweep process + workers
-        sizes: dict[str, tuple[int, int]] = {}
-        for k, what in enumerate(schedule):
-            if what == "floor":
-                wall, cpu, fired = floor(build_spec(load_preset(args.preset)), args.workers)
-                print(f"{'nothing stored':15s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}  "
-                      f"{fired:,} fired rules  [load {load()}]", flush=True)
-            else:
-                db = folder / f"{what}-{k}.db"
-                wall, cpu, rows = stored(build_spec(load_preset(args.preset), trace=what), args.workers, db)
-                sizes[what] = (db.stat().st_size, rows)
-                keep = folder / f"{what}.db"
-                db.replace(keep)
-                print(f"{'--trace ' + what:15s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}  "
-                      f"{sizes[what][0] / 1e6:8.1f} MB  [load {load()}]", flush=True)
-            walls[what].append(wall)
-            cpus[what].append(sum(cpu[:2]))
-        base = sum(walls["floor"])
-        print(f"\nover {args.rounds} round(s): nothing stored {base / args.rounds:.1f} s a sweep on average")
-        for level in levels:
-            size, rows = sizes[level]
-            ratio = sum(walls[level]) / base
-            each = ", ".join(f"{w / f:.2f}x" for w, f in zip(walls[level], walls["floor"]))
-            line = (f"{'--trace ' + level:15s}: {sum(walls[level]) / args.rounds:7.1f} s a sweep  {ratio:5.2f}x the floor "
-                    f"(round by round: {each}; by CPU time {sum(cpus[level]) / sum(cpus['floor']):.2f}x)  "
-                    f"{size / 1e6:8.1f} MB")
-            if level == "full":
-                line += f"  {size / max(rows, 1):5.1f} bytes per fired rule ({rows:,} rows)"
-            target = TARGETS.get(level)
-            if target is not None and args.preset == "paper":
-                ok = ratio <= target[0] and size <= target[1]
-                line += f"  [target <= {target[0]}x, <= {target[1] / 1e6:.0f} MB: {'ok' if ok else 'MISSED'}]"
-            print(line)
+        if args.side_by_side:
+            side_by_side(args, levels, folder)
+        else:
+            mirrored_rounds(args, levels, folder)
         if args.keep:
             args.keep.mkdir(parents=True, exist_ok=True)
             for db in folder.glob("*.db"):
