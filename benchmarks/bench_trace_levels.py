@@ -114,6 +114,14 @@ def stored(spec, workers: int, db: Path) -> tuple[float, tuple[float, float, flo
     return wall, cpu, fired
 
 
+def measure(what: str, preset: str, workers: int, db: Path) -> tuple[float, tuple[float, float, float], int]:
+    """One sweep of ``preset``: the floor (``what`` = "floor") or the level ``what`` stored into ``db``; its
+    wall time, CPU times (Clocks.since) and fired rules."""
+    if what == "floor":
+        return floor(build_spec(load_preset(preset)), workers)
+    return stored(build_spec(load_preset(preset), trace=what), workers, db)
+
+
 def clocks_shown(wall: float, cpu: tuple[float, float, float]) -> str:
     own, workers, steal = cpu
     return (f"({(own + workers) / wall:.2f} cores used: workers {workers:6.1f} s CPU, sweep process {own:5.1f} s; "
@@ -124,10 +132,7 @@ def _sweep_in_child(what: str, preset: str, workers: int, db: str, results) -> N
     """One sweep of a side-by-side pair, in a process of its own: its wall time and Clocks back to ``results``,
     or its traceback (wall None) when it fails, so the parent never waits for a result that cannot come."""
     try:
-        if what == "floor":
-            wall, cpu, _ = floor(build_spec(load_preset(preset)), workers)
-        else:
-            wall, cpu, _ = stored(build_spec(load_preset(preset), trace=what), workers, Path(db))
+        wall, cpu, _ = measure(what, preset, workers, Path(db))
     except BaseException:  # noqa: BLE001 - reported to the parent, which stops the other sweep
         results.put((what, None, traceback.format_exc()))
         raise SystemExit(1) from None  # the parent prints the traceback
@@ -191,14 +196,13 @@ def mirrored_rounds(args, levels: list[str], folder: Path) -> None:
     cpus: dict[str, list[float]] = {what: [] for what in order}  # sweep process + workers
     sizes: dict[str, tuple[int, int]] = {}
     for k, what in enumerate(schedule):
+        db = folder / f"{what}-{k}.db"
+        wall, cpu, fired = measure(what, args.preset, args.workers, db)
         if what == "floor":
-            wall, cpu, fired = floor(build_spec(load_preset(args.preset)), args.workers)
             print(f"{'nothing stored':15s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}  "
                   f"{fired:,} fired rules  [load {load()}]", flush=True)
         else:
-            db = folder / f"{what}-{k}.db"
-            wall, cpu, rows = stored(build_spec(load_preset(args.preset), trace=what), args.workers, db)
-            sizes[what] = (db.stat().st_size, rows)
+            sizes[what] = (db.stat().st_size, fired)
             keep = folder / f"{what}.db"
             db.replace(keep)
             print(f"{'--trace ' + what:15s}: {wall:7.1f} s wall  {clocks_shown(wall, cpu)}  "

@@ -17,6 +17,7 @@ plain ints and strings, so its ``repr``, its rows and its digest do not depend o
 
 from __future__ import annotations
 
+import itertools
 from enum import Enum, IntEnum
 
 
@@ -175,6 +176,9 @@ KIND_TITLES: dict[str, str] = {
 # a rule's condition (and an HOSV's local state): four fields, in this order, with this many values each
 CONDITION_FIELDS: tuple[str, ...] = ("previous_action", "location", "beams_remain", "connected")
 CONDITION_RANGES: tuple[int, ...] = (len(Action), len(Location), 2, 2)
+# every concrete local state, as its four fields, in the order of its index: the simulation matches and records
+# a state by this index (truss_des.sim.rules.state_index computes it), the trace writer packs it
+STATES: tuple[tuple[int, ...], ...] = tuple(itertools.product(*(range(size) for size in CONDITION_RANGES)))
 
 # the runs table's deadlock counters, one per kind, in kind order (also the report's columns)
 DEADLOCK_KIND_COLUMNS: tuple[str, ...] = tuple(f"deadlocks_{kind}" for kind in DEADLOCK_KINDS)

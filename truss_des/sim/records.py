@@ -12,16 +12,15 @@ plain ints. :class:`Outcome`, :class:`DeadlockKind` and :class:`DeadlockSubkind`
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field, fields
 from functools import partial
 from typing import Any, NamedTuple
 
 from truss_des.vocabulary import (
     CONDITION_FIELDS,
-    CONDITION_RANGES,
     DEADLOCK_KIND_COLUMNS,
     DEADLOCK_KINDS,
+    STATES,
     SUBKIND_KIND,
     SUBKIND_TEXT,
     DeadlockKind,
@@ -96,9 +95,6 @@ def fired_rules(columns: tuple[tuple, ...]) -> tuple[FiredRule, ...]:
     return tuple(map(_new_fired_rule, zip(*columns)))
 
 
-# every local state, as (previous action, location, beams remain, connected), in the order of its index:
-# the simulation matches and records a state by this index (truss_des.sim.rules numbers them the same way)
-STATES: tuple[tuple[int, ...], ...] = tuple(itertools.product(*(range(size) for size in CONDITION_RANGES)))
 _STATE_AT = FIRED_FIELDS.index(CONDITION_FIELDS[0])
 assert FIRED_FIELDS[_STATE_AT:_STATE_AT + len(CONDITION_FIELDS)] == CONDITION_FIELDS
 # the trace as the simulation hands it over (IterationRecord.trace): FiredRule's fields, with the four state

@@ -10,7 +10,6 @@ rules that match it. Rule files are TOML (``docs/model.md`` shows the format); t
 from __future__ import annotations
 
 import functools
-import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from truss_des.config import BUILTIN_RULE_SETS, ConfigError, read_toml
-from truss_des.vocabulary import ACTION_CODES, CONDITION_FIELDS, CONDITION_RANGES
+from truss_des.vocabulary import ACTION_CODES, CONDITION_FIELDS, CONDITION_RANGES, STATES
 
 FIELD_RANGES = CONDITION_RANGES  # previous action, location, beams remain, connected
 FIELD_NAMES = tuple(name.replace("_", " ") for name in CONDITION_FIELDS)
@@ -79,7 +78,7 @@ class RuleSet:
 @functools.lru_cache(maxsize=64)
 def _matching_table(rules: tuple[Rule, ...]) -> tuple[tuple[int, ...], ...]:
     table = []
-    for state in itertools.product(*(range(size) for size in FIELD_RANGES)):
+    for state in STATES:  # in state_index order
         table.append(tuple(i for i, rule in enumerate(rules) if rule.matches(state)))
     return tuple(table)
 
@@ -129,7 +128,7 @@ def complete_rule_set() -> RuleSet:
     """Every concrete condition with every action: no prior knowledge at all (256 rules)."""
     rules = [
         Rule(state, action)
-        for state in itertools.product(*(range(size) for size in FIELD_RANGES))
+        for state in STATES
         for action in ACTION_CODES
     ]
     return RuleSet("complete", tuple(rules))
